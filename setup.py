@@ -1,0 +1,45 @@
+"""snake_suite: the wheeled snake of Bing et al. (IJCAI 2019) as a dm_control suite.
+
+The repository keeps the design card's top-level folders (`models/`,
+`agents/`); they install as `snake_suite.models` and `snake_suite.agents`
+so that they never collide with unrelated PyPI packages named `models` or
+`agents`.
+"""
+
+from setuptools import setup
+
+setup(
+    name='snake-suite',
+    version='0.1.0',
+    description='Energy-efficient slithering gaits for a wheeled snake robot: '
+                'dm_control tasks, energy metrics, baselines and PPO.',
+    long_description=open('README.md', encoding='utf-8').read(),
+    long_description_content_type='text/markdown',
+    python_requires='>=3.11',
+    packages=['snake_suite', 'snake_suite.models', 'snake_suite.agents'],
+    package_dir={
+        'snake_suite': 'snake_suite',
+        'snake_suite.models': 'models',
+        'snake_suite.agents': 'agents',
+    },
+    package_data={'snake_suite': ['pretrained/*']},
+    install_requires=[
+        'dm-control>=1.0.20',
+        'dm-env>=1.6',
+        'mujoco>=3.2',
+        'numpy>=1.26',
+        'torch>=2.2',
+        'rerun-sdk>=0.20',
+        'matplotlib>=3.8',
+        'tqdm>=4.66',
+        'optuna>=4.0',
+        'greenlet>=3.0',
+        'pandas>=2.0',
+    ],
+    extras_require={
+        'test': ['pytest>=8'],
+        'ray': ['ray[default]>=2.9'],
+        'gym': ['gymnasium>=1.0'],
+    },
+    entry_points={'console_scripts': ['snake-suite=snake_suite.cli:main']},
+)
