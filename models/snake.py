@@ -276,9 +276,15 @@ class Snake(composer.Robot):
     return np.clip(target, -limit, limit)
 
   def apply_action(self, physics, action, random_state):
-    """Writes `ctrl`: the only place that does. `action` is in ctrl units."""
+    """Writes `ctrl`: the only place that does. `action` is in ctrl units.
+
+    It writes the raw array rather than `bind(...).ctrl = ...`: a binding
+    write marks the physics dirty, which costs a full `mj_forward` at the
+    next observation read, and ctrl does not affect any quantity computed
+    before the next physics step.
+    """
     del random_state
-    physics.bind(self.actuators).ctrl = action
+    physics.data.ctrl[physics.bind(self.actuators).element_id] = action
 
 
 class SnakeObservables(composer.Observables):

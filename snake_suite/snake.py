@@ -20,6 +20,7 @@ import collections
 from typing import Sequence
 
 import dm_env
+import mujoco
 import numpy as np
 from dm_control import composer
 from dm_control.composer.observation import observable
@@ -31,6 +32,11 @@ from snake_suite.models import arena as arena_lib
 from snake_suite.models import snake as snake_lib
 
 SUITE = containers.TaggedTasks()
+
+# MuJoCo warnings that mean the simulation has gone unstable.
+_INSTABILITY_WARNINGS = np.array([
+    int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC)])
 
 CONTROL_TIMESTEP = 0.05  # s, the paper's 50 ms per step.
 EPISODE_STEPS = 1000  # control steps per episode.
@@ -224,8 +230,6 @@ class TrackVelocity(composer.Task):
     self._step = 0
     self._velocity = 0.0
     self._joint_power = np.zeros(self._n_joints)
-    self._power_accumulator = np.zeros(self._n_joints)
-    self._substeps_done = 0
 
   def initialize_episode(self, physics, random_state):
     """Straight snake at rest at the origin, heading +x; picks v_t."""
@@ -242,12 +246,14 @@ class TrackVelocity(composer.Task):
     self._bind_indices(physics)
 
   def _bind_indices(self, physics) -> None:
-    """Caches index arrays: the substep hook is the hottest Python code."""
+    """Caches raw indices: the per-step code reads MuJoCo arrays directly."""
     self._dof = np.asarray(physics.bind(self._snake.joints).dofadr)
-    self._com_sensor = physics.bind(
-        self._snake.mjcf_model.sensor.subtreecom[0])
-    self._head = physics.bind(self._snake.head_site)
-    self._tail = physics.bind(self._snake.tail_site)
+    com = physics.bind(self._snake.mjcf_model.sensor.subtreecom[0])
+    self._com_adr = slice(int(com.adr), int(com.adr) + 3)
+    self._head_id = int(physics.bind(self._snake.head_site).element_id)
+    self._tail_id = int(physics.bind(self._snake.tail_site).element_id)
+    self._dof_power = np.zeros(physics.model.nv)
+    self._dof_scratch = np.zeros(physics.model.nv)
 
   def before_step(self, physics, action, random_state):
     """Validates and applies the action; notes where the step starts."""
@@ -262,32 +268,53 @@ class TrackVelocity(composer.Task):
           f'action has non-finite entries at indices {np.flatnonzero(bad)}: '
           f'{action[bad]}; the environment state is unchanged.')
     action = np.clip(action, -ACTION_LIMIT, ACTION_LIMIT)
-    self._snake.apply_action(physics, action * self._ctrl_scale, None)
-    self._start_com = self._com_sensor.sensordata.copy()
-    self._heading = self._heading_of(physics)
-    self._power_accumulator[:] = 0.0
-    self._substeps_done = 0
-
-  def after_substep(self, physics, random_state):
-    """Integrates |tau dphi| over the substep just taken."""
-    del random_state
     data = physics.data
-    self._power_accumulator += np.abs(
-        data.qfrc_actuator[self._dof] * data.qvel[self._dof])
-    self._substeps_done += 1
+    self._start_com = data.sensordata[self._com_adr].copy()
+    self._heading = self._heading_of(data)
+    self._snake.apply_action(physics, action * self._ctrl_scale, None)
+
+  def run_substeps(self, physics, n_substeps: int) -> None:
+    """Advances the physics by one control step, integrating joint power.
+
+    This is the hot loop of every environment step, so it runs in plain
+    MuJoCo calls rather than through composer's per-substep hooks (this
+    task and its entities have none). It keeps dm_control's stepping order
+    (mj_step2 then mj_step1, so positions are current after each substep);
+    after each substep |qfrc_actuator * qvel| accumulates over all dofs
+    (only the actuated joints carry actuator force).
+
+    Raises:
+      control.PhysicsError: MuJoCo flagged an unstable state.
+    """
+    model, data = physics.model.ptr, physics.data.ptr
+    warnings_before = data.warning.number[_INSTABILITY_WARNINGS].copy()
+    acc, scratch = self._dof_power, self._dof_scratch
+    acc[:] = 0.0
+    for _ in range(n_substeps):
+      mujoco.mj_step2(model, data)
+      mujoco.mj_step1(model, data)
+      np.multiply(data.qfrc_actuator, data.qvel, out=scratch)
+      np.abs(scratch, out=scratch)
+      acc += scratch
+    raised = data.warning.number[_INSTABILITY_WARNINGS] > warnings_before
+    if raised.any():
+      names = [mujoco.mjtWarning(int(w)).name
+               for w in _INSTABILITY_WARNINGS[raised]]
+      raise control.PhysicsError(
+          f'MuJoCo reported {", ".join(names)} at t = {data.time:.3f} s')
+    self._joint_power = acc[self._dof] / n_substeps
 
   def after_step(self, physics, random_state):
-    """Computes the step's progress velocity and mean joint power."""
+    """Computes the step's forward progress velocity."""
     del random_state
-    self._joint_power = self._power_accumulator / max(self._substeps_done, 1)
-    displacement = self._com_sensor.sensordata - self._start_com
+    displacement = physics.data.sensordata[self._com_adr] - self._start_com
     self._velocity = float(displacement[:2] @ self._heading) / (
         self.control_timestep)
     self._step += 1
 
-  def _heading_of(self, physics) -> np.ndarray:
+  def _heading_of(self, data) -> np.ndarray:
     """Horizontal unit vector from tail tip to head tip."""
-    chord = (self._head.xpos - self._tail.xpos)[:2]
+    chord = (data.site_xpos[self._head_id] - data.site_xpos[self._tail_id])[:2]
     norm = np.hypot(*chord)
     return chord / norm if norm > 1e-9 else np.array([1.0, 0.0])
 
@@ -312,18 +339,41 @@ def _check_speed(name: str, value) -> None:
 
 
 class SnakeEnvironment(composer.Environment):
-  """composer.Environment with a precise error for a diverging simulation."""
+  """composer.Environment with a tight substep loop and a clear divergence error.
+
+  `step` follows `composer.Environment.step` hook for hook, except that the
+  physics substeps run in `TrackVelocity.run_substeps` instead of one Python
+  round trip through every hook per substep: that round trip was most of
+  the overhead composer adds to raw MuJoCo (README, "Speed").
+  """
 
   def step(self, action):
+    if self._reset_next_step:
+      self._reset_next_step = False
+      return self.reset()
+    physics = self._physics_proxy
+    self._hooks.before_step(physics, action, self._random_state)
+    self._observation_updater.prepare_for_next_control_step()
     try:
-      timestep = super().step(action)
+      self._task.run_substeps(self._physics, self._n_sub_steps)
     except control.PhysicsError as e:
       self._reset_next_step = True
       raise SimulationDivergedError(
           f'The simulation diverged ({e}); the episode is over, call '
           'reset(). Usual causes: a physics_timestep too large for the '
           'contact stiffness, or extreme snake parameters.') from e
-    return timestep
+    for _ in range(self._n_sub_steps - 1):
+      self._observation_updater.update()
+    self._hooks.after_step(physics, self._random_state)
+    self._observation_updater.update()
+    reward = self._task.get_reward(physics)
+    discount = self._task.get_discount(physics)
+    observation = self._observation_updater.get_observation()
+    if self._task.should_terminate_episode(physics):
+      self._reset_next_step = True
+      return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount,
+                             observation)
+    return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, observation)
 
 
 class SimulationDivergedError(RuntimeError):

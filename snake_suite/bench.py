@@ -1,0 +1,97 @@
+"""`snake-suite bench`: environment throughput against raw MuJoCo, side by side.
+
+Physics dominates the cost of everything in this project, so the figure that
+matters is how close `env.step` comes to the raw physics it wraps: the ratio
+env steps/s / (raw physics steps/s / substeps), measured in one run on the
+same compiled model while the snake slithers under a gait. Rounds alternate
+between the two loops so that machine noise hits both alike; each figure is
+the best round.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import mujoco
+import numpy as np
+
+from snake_suite import suite
+from snake_suite.model_check import REFERENCE_GAIT, _gait_actions
+
+GOAL_RATIO = 0.85
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchResult:
+  raw_physics_steps_per_s: float
+  env_steps_per_s: float
+  substeps: int
+
+  @property
+  def ratio(self) -> float:
+    """env steps/s over the raw rate of whole control steps."""
+    return self.env_steps_per_s / (self.raw_physics_steps_per_s /
+                                   self.substeps)
+
+
+def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
+  """Times `rounds` episodes of each loop and keeps the best of each."""
+  env = suite.load('snake', 'track_velocity',
+                   task_kwargs={'target_velocity': 0.15, 'random': 0,
+                                'episode_steps': steps + 1})
+  actions = _gait_actions(REFERENCE_GAIT, steps)
+  env.reset()
+  physics = env.physics
+  model = physics.model.ptr
+  substeps = int(round(env.control_timestep() / model.opt.timestep))
+  ctrl = actions * env.task._ctrl_scale  # pylint: disable=protected-access
+  spec = mujoco.mjtState.mjSTATE_INTEGRATION
+  initial = np.empty(mujoco.mj_stateSize(model, spec))
+  mujoco.mj_getState(model, physics.data.ptr, initial, spec)
+  data = mujoco.MjData(model)
+  raw_times, env_times = [], []
+  for _ in range(rounds):
+    mujoco.mj_setState(model, data, initial, spec)
+    mujoco.mj_forward(model, data)
+    start = time.perf_counter()
+    for u in ctrl:
+      data.ctrl[:] = u
+      mujoco.mj_step(model, data, substeps)
+    raw_times.append(time.perf_counter() - start)
+
+    env.reset()
+    start = time.perf_counter()
+    for action in actions:
+      env.step(action)
+    env_times.append(time.perf_counter() - start)
+  return BenchResult(raw_physics_steps_per_s=steps * substeps / min(raw_times),
+                     env_steps_per_s=steps / min(env_times), substeps=substeps)
+
+
+def format_result(result: BenchResult) -> str:
+  raw_control = result.raw_physics_steps_per_s / result.substeps
+  return '\n'.join([
+      f'raw physics (mj_step, {result.substeps} substeps/step): '
+      f'{result.raw_physics_steps_per_s:,.0f} physics steps/s '
+      f'= {raw_control:,.0f} control steps/s',
+      f'env.step:                                 '
+      f'{result.env_steps_per_s:,.0f} env steps/s',
+      f'ratio env / raw: {result.ratio:.2f} (goal >= {GOAL_RATIO})',
+  ])
+
+
+def add_subparser(subparsers) -> None:
+  parser = subparsers.add_parser(
+      'bench', help='Environment steps/s against raw MuJoCo steps/s.')
+  parser.add_argument('--steps', type=int, default=1000)
+  parser.add_argument('--rounds', type=int, default=3)
+  parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+  if args.steps < 1 or args.rounds < 1:
+    raise ValueError('--steps and --rounds must be >= 1.')
+  print(format_result(bench_env(args.steps, args.rounds)))
+  return 0

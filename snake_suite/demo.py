@@ -1,0 +1,57 @@
+"""`snake-suite demo`: one short episode of a gait, its speed and power.
+
+The quickest check that an installation works: it builds the default task,
+slithers under the reference gait-equation gait and prints what the energy
+metrics say about it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from snake_suite import energy, suite
+from snake_suite.model_check import REFERENCE_GAIT
+
+
+def run_demo(steps: int = 300, skip: int = 100,
+             gait: tuple[float, float, float, float] = REFERENCE_GAIT) -> dict:
+  """Runs the gait for `steps` control steps; averages after `skip`."""
+  from snake_suite.agents import GaitEquation  # pylint: disable=g-import-not-at-top
+  env = suite.load('snake', 'track_velocity', task_kwargs={
+      'target_velocity': 0.15, 'episode_steps': steps, 'random': 0})
+  policy = GaitEquation(*gait)
+  timestep = env.reset()
+  velocity, power, reward = [], [], []
+  k = 0
+  while not timestep.last():
+    timestep = env.step(policy(timestep))
+    k += 1
+    if k > skip:
+      velocity.append(env.task.last_velocity)
+      power.append(env.task.last_power)
+      reward.append(timestep.reward)
+  v, p = float(np.mean(velocity)), float(np.mean(power))
+  return dict(velocity_mps=v, power_w=p, appv_j_per_m=float(energy.appv(p, v)),
+              mean_reward=float(np.mean(reward)))
+
+
+def add_subparser(subparsers) -> None:
+  parser = subparsers.add_parser(
+      'demo', help='Run one short gait-equation episode; print speed and '
+      'power.')
+  parser.add_argument('--steps', type=int, default=300)
+  parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+  if args.steps < 2:
+    raise ValueError('--steps must be >= 2.')
+  result = run_demo(args.steps, skip=min(100, args.steps // 2))
+  omega, y, amplitude, lam = REFERENCE_GAIT
+  print(f'gait equation omega={omega} rad/s, y={y}, A={amplitude} deg, '
+        f'lambda={lam} deg, {args.steps} steps of 50 ms')
+  for key, value in result.items():
+    print(f'  {key:>14}: {value:.4f}')
+  return 0

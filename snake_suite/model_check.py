@@ -1,0 +1,165 @@
+"""`snake-suite model-check`: the evidence behind the model constants.
+
+The paper leaves the module width, wheel size, wheel damping, servo gains,
+contact parameters and timestep open. This command measures, for the current
+constants, what those choices must guarantee:
+
+* timestep convergence: speed, power and wheel slip of a reference gait at
+  the default physics timestep against a 10x finer one, and the rank
+  correlation of speed over a sample of Table-1 gaits;
+* rolling, not skidding: wheel slip |u - omega r| / |u|, where u is the wheel
+  centre's speed along its module's axis;
+* staying on the wheels: wheels within 1 mm of the floor and the largest
+  module lift, under the gait, uniform random actions and bang-bang actions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import dm_env
+import mujoco
+import numpy as np
+
+from snake_suite import suite
+from snake_suite.models import arena as arena_lib
+
+REFERENCE_GAIT = (2.0, 0.2, 60.0, 60.0)  # omega, y, A (deg), lambda (deg)
+GROUNDED_TOLERANCE = 1e-3  # m: a wheel this close to the floor counts as down.
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionStats:
+  """What one episode says about the model."""
+
+  velocity: float  # m/s, mean forward progress.
+  power: float  # W, mean total actuator power.
+  slip: float  # mean |u - omega r| / mean |u| over wheels and steps.
+  grounded_wheels: float  # mean number of wheels within 1 mm of the floor.
+  max_lift: float  # m, largest module-centre rise above its rest height.
+
+
+def _gait_actions(params, steps: int) -> np.ndarray:
+  """Open-loop actions of a gait-equation policy, by asking the policy."""
+  from snake_suite.agents import GaitEquation  # pylint: disable=g-import-not-at-top
+  policy = GaitEquation(*params)
+  actions = []
+  for k in range(steps):
+    step_type = dm_env.StepType.FIRST if k == 0 else dm_env.StepType.MID
+    actions.append(np.asarray(policy(dm_env.TimeStep(step_type, None, None,
+                                                     None))))
+  return np.array(actions)
+
+
+def measure(actions: np.ndarray, physics_timestep: float = (
+    arena_lib.PHYSICS_TIMESTEP), skip: int = 100) -> MotionStats:
+  """Runs one episode of `actions` and measures it after `skip` steps."""
+  steps = len(actions)
+  env = suite.load('snake', 'track_velocity', task_kwargs={
+      'target_velocity': 0.1, 'episode_steps': steps, 'random': 0,
+      'physics_timestep': physics_timestep})
+  env.reset()
+  physics = env.physics
+  model, data = physics.model.ptr, physics.data.ptr
+  snake = env.task.snake
+  wheel_ids = np.asarray(physics.bind(snake.wheels).element_id)
+  module_ids = model.body_parentid[wheel_ids]
+  wheel_dofs = np.asarray(physics.bind(snake.wheel_joints).dofadr)
+  modules = np.asarray(physics.bind(snake.modules).element_id)
+  radius = snake.config.wheel_radius
+  velocity6 = np.zeros(6)
+  stats = dict(v=[], p=[], u=[], omega_r=[], grounded=[], lift=[])
+  for k, action in enumerate(actions):
+    env.step(action)
+    if k < skip:
+      continue
+    stats['v'].append(env.task.last_velocity)
+    stats['p'].append(env.task.last_power)
+    for body, module in zip(wheel_ids, module_ids):
+      mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body,
+                               velocity6, 0)
+      stats['u'].append(velocity6[3:] @ data.xmat[module].reshape(3, 3)[:, 0])
+    stats['omega_r'].extend(data.qvel[wheel_dofs] * radius)
+    heights = data.xpos[wheel_ids, 2] - radius
+    stats['grounded'].append(np.sum(heights < GROUNDED_TOLERANCE))
+    stats['lift'].append(np.max(data.xpos[modules, 2] - radius))
+  u, omega_r = np.array(stats['u']), np.array(stats['omega_r'])
+  return MotionStats(
+      velocity=float(np.mean(stats['v'])), power=float(np.mean(stats['p'])),
+      slip=float(np.abs(u - omega_r).mean() / max(np.abs(u).mean(), 1e-12)),
+      grounded_wheels=float(np.mean(stats['grounded'])),
+      max_lift=float(np.max(stats['lift'])))
+
+
+def sample_table1_gaits(n: int, seed: int) -> list[tuple[float, ...]]:
+  """n gaits drawn uniformly from the Table-1 grid."""
+  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  rng = np.random.default_rng(seed)
+  axes = gait.TABLE1
+  return [tuple(float(rng.choice(axes[name])) for name in
+                ('omega', 'y', 'amplitude_deg', 'lambda_deg'))
+          for _ in range(n)]
+
+
+def _rank_correlation(a, b) -> float:
+  ranks_a = np.argsort(np.argsort(a))
+  ranks_b = np.argsort(np.argsort(b))
+  return float(np.corrcoef(ranks_a, ranks_b)[0, 1])
+
+
+def run(steps: int = 600, n_gaits: int = 16, seed: int = 0,
+        fine_factor: int = 10) -> dict:
+  """All model-check figures as a dict of printable rows."""
+  dt = arena_lib.PHYSICS_TIMESTEP
+  fine = dt / fine_factor
+  rng = np.random.default_rng(seed)
+  policies = {
+      'reference gait': _gait_actions(REFERENCE_GAIT, steps),
+      'uniform random': rng.uniform(-1.5, 1.5, size=(steps, 8)),
+      'bang-bang random': 1.5 * rng.choice([-1.0, 1.0], size=(steps, 8)),
+  }
+  rows = {}
+  for name, actions in policies.items():
+    for timestep in (dt, fine):
+      rows[(name, timestep)] = measure(actions, timestep)
+  gaits = sample_table1_gaits(n_gaits, seed)
+  speed = {timestep: [measure(_gait_actions(g, steps // 2), timestep,
+                              skip=steps // 8).velocity for g in gaits]
+           for timestep in (dt, fine)}
+  return dict(rows=rows, rank_correlation=_rank_correlation(
+      speed[dt], speed[fine]), gaits=gaits, speeds=speed)
+
+
+def format_report(result: dict) -> str:
+  lines = ['| actions | dt (ms) | v (m/s) | P (W) | wheel slip | wheels down '
+           '(of 18) | max lift (mm) |', '|---|---|---|---|---|---|---|']
+  for (name, timestep), s in result['rows'].items():
+    lines.append(f'| {name} | {timestep * 1e3:g} | {s.velocity:.3f} | '
+                 f'{s.power:.2f} | {s.slip:.1%} | {s.grounded_wheels:.1f} | '
+                 f'{s.max_lift * 1e3:.1f} |')
+  lines.append('')
+  lines.append(f'Spearman rank correlation of speed over '
+               f'{len(result["gaits"])} Table-1 gaits, dt '
+               f'{arena_lib.PHYSICS_TIMESTEP * 1e3:g} ms vs 10x finer: '
+               f'{result["rank_correlation"]:.3f}')
+  return '\n'.join(lines)
+
+
+def add_subparser(subparsers) -> None:
+  parser = subparsers.add_parser(
+      'model-check', help='Measure timestep convergence, wheel slip and '
+      'ground contact of the snake model.')
+  parser.add_argument('--steps', type=int, default=600,
+                      help='Control steps per episode (default 600).')
+  parser.add_argument('--gaits', type=int, default=16,
+                      help='Table-1 gaits in the rank correlation.')
+  parser.add_argument('--seed', type=int, default=0)
+  parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+  if args.steps < 50 or args.gaits < 3:
+    raise ValueError('--steps must be >= 50 and --gaits >= 3.')
+  print(format_report(run(args.steps, args.gaits, args.seed)))
+  return 0

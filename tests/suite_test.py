@@ -1,0 +1,225 @@
+"""Behaviour of `suite.load` and the track_velocity tasks."""
+
+import dm_env
+import numpy as np
+import pytest
+
+from snake_suite import snake as snake_task
+from snake_suite import suite
+from tests.conftest import random_policy
+
+SHORT = {'episode_steps': 8}
+
+
+@pytest.mark.parametrize('domain,task', suite.ALL_TASKS)
+def test_short_episode_matches_specs(domain, task):
+  env = suite.load(domain, task, task_kwargs={**SHORT, 'random': 1})
+  obs_spec = env.observation_spec()
+  assert set(obs_spec) == set(snake_task.OBSERVATION_KEYS)
+  policy = random_policy(env.action_spec())
+  timestep = env.reset()
+  steps = 0
+  while True:
+    for key, spec in obs_spec.items():
+      value = timestep.observation[key]
+      assert value.shape == spec.shape and value.dtype == spec.dtype, key
+      assert np.all(np.isfinite(value)), key
+    assert set(timestep.observation) == set(obs_spec)
+    if timestep.last():
+      break
+    timestep = env.step(policy(timestep))
+    steps += 1
+    assert 0.0 <= timestep.reward <= 1.0
+    assert timestep.discount == 1.0
+  assert steps == SHORT['episode_steps']
+  assert snake_task.flatten_observation(timestep.observation).shape == (26,)
+
+
+def test_paper_dimensions(env):
+  spec = env.action_spec()
+  assert spec.shape == (8,)
+  np.testing.assert_array_equal(spec.minimum, -1.5)
+  np.testing.assert_array_equal(spec.maximum, 1.5)
+  assert env.control_timestep() == pytest.approx(0.05)
+  sizes = {k: v.shape for k, v in env.observation_spec().items()}
+  assert sizes == {'snake/joints_pos': (8,), 'snake/joints_vel': (8,),
+                   'snake/head_velocity': (1,), 'snake/joints_torque': (8,),
+                   'target_velocity': (1,)}
+  assert suite.BENCHMARKING and set(suite.BENCHMARKING) <= set(suite.ALL_TASKS)
+
+
+def test_unknown_names_list_the_valid_ones():
+  with pytest.raises(ValueError, match="valid domains: \\['snake'\\]"):
+    suite.load('snak', 'track_velocity')
+  with pytest.raises(ValueError, match='track_velocity'):
+    suite.load('snake', 'run')
+  with pytest.raises(ValueError, match="Unknown task_kwargs \\['speed'\\]"):
+    suite.load('snake', 'track_velocity', task_kwargs={'speed': 1})
+
+
+@pytest.mark.parametrize('kwargs,match', [
+    ({'target_velocity': float('nan')}, 'target_velocity'),
+    ({'target_velocity': -0.1}, 'target_velocity'),
+    ({'episode_steps': 0}, 'episode_steps'),
+    ({'schedule': ()}, 'schedule'),
+    ({'schedule_mode': 'shuffle'}, 'schedule_mode'),
+    ({'physics_timestep': 0.03}, 'divisible|multiple|timestep'),
+    ({'n_modules': 1}, 'n_modules'),
+    ({'wheel_damping': -1.0}, 'wheel_damping'),
+])
+def test_invalid_parameters_are_named(kwargs, match):
+  with pytest.raises(ValueError, match=match):
+    suite.load('snake', 'track_velocity', task_kwargs=kwargs)
+
+
+def test_same_seed_same_episode():
+  def rollout(seed):
+    env = suite.load('snake', 'track_velocity',
+                     task_kwargs={'random': seed, 'episode_steps': 30,
+                                  'schedule_mode': 'random'})
+    policy = random_policy(env.action_spec(), seed=seed)
+    timestep = env.reset()
+    obs, rewards = [snake_task.flatten_observation(timestep.observation)], []
+    while not timestep.last():
+      timestep = env.step(policy(timestep))
+      obs.append(snake_task.flatten_observation(timestep.observation))
+      rewards.append(timestep.reward)
+    return np.array(obs), np.array(rewards)
+
+  obs_a, rew_a = rollout(3)
+  obs_b, rew_b = rollout(3)
+  np.testing.assert_array_equal(obs_a, obs_b)
+  np.testing.assert_array_equal(rew_a, rew_b)
+  obs_c, _ = rollout(4)
+  assert not np.array_equal(obs_a, obs_c)
+
+
+def test_schedule_cycles_over_episodes():
+  env = suite.load('snake', 'track_velocity',
+                   task_kwargs={'episode_steps': 1, 'random': 0})
+  seen = []
+  for _ in range(6):
+    timestep = env.reset()
+    seen.append(float(timestep.observation['target_velocity'][0]))
+  assert seen == [0.05, 0.10, 0.15, 0.20, 0.25, 0.05]
+
+
+def test_random_schedule_uses_the_task_random_state():
+  def targets(seed):
+    env = suite.load('snake', 'track_velocity', task_kwargs={
+        'episode_steps': 1, 'random': seed, 'schedule_mode': 'random'})
+    return [float(env.reset().observation['target_velocity'][0])
+            for _ in range(12)]
+  assert targets(0) == targets(0)
+  assert set(targets(0)) <= set(snake_task.TRAINING_SCHEDULE)
+  assert len(set(targets(0))) > 1
+
+
+def test_target_velocity_can_change_mid_episode(env):
+  env.reset()
+  env.task.set_target_velocity(0.2)
+  timestep = env.step(np.zeros(8))
+  assert timestep.observation['target_velocity'][0] == 0.2
+  with pytest.raises(ValueError, match='target_velocity'):
+    env.task.set_target_velocity(float('inf'))
+
+
+def test_actions_are_clipped_and_scaled(env):
+  env.reset()
+  env.step(np.array([3.0, -3.0, 1.5, -0.75, 0, 0, 0, 0]))
+  ctrl = env.physics.bind(env.task.snake.actuators).ctrl
+  np.testing.assert_allclose(
+      ctrl[:4], np.deg2rad([90, -90, 90, -45]), rtol=1e-12)
+
+
+def test_non_finite_action_is_refused_and_env_stays_usable(env):
+  env.reset()
+  env.step(np.zeros(8))
+  state = env.physics.get_state().copy()
+  bad = np.zeros(8)
+  bad[[2, 5]] = [np.nan, np.inf]
+  with pytest.raises(ValueError, match=r'indices \[2 5\]'):
+    env.step(bad)
+  np.testing.assert_array_equal(env.physics.get_state(), state)
+  with pytest.raises(ValueError, match='shape'):
+    env.step(np.zeros(7))
+  timestep = env.step(np.zeros(8))
+  assert timestep.mid()
+
+
+def test_diverging_simulation_raises_a_clear_error(env):
+  env.reset()
+  env.physics.data.qvel[:] = np.nan
+  with pytest.raises(snake_task.SimulationDivergedError, match='diverged'):
+    env.step(np.zeros(8))
+  assert env.reset().first()
+
+
+def test_shaking_in_place_earns_no_velocity_reward():
+  """All joints bend in phase: the head swings at ~v_t, the body stays put."""
+  env = suite.load('snake', 'track_velocity',
+                   task_kwargs={'target_velocity': 0.15, 'random': 0})
+  env.reset()
+  head = env.physics.named.data.site_xpos['snake/head']
+  previous = head.copy()
+  head_speeds, velocity_rewards = [], []
+  for k in range(200):
+    action = 0.8 * np.sin(2 * np.pi * 0.5 * k * 0.05) * np.ones(8)
+    env.step(action)
+    head = env.physics.named.data.site_xpos['snake/head']
+    head_speeds.append(np.linalg.norm(head - previous) / 0.05)
+    previous = head.copy()
+    velocity_rewards.append(
+        snake_task.velocity_reward(0.15, env.task.last_velocity))
+  assert np.mean(head_speeds) > 0.1  # A head-speed reward would be fooled...
+  assert np.mean(velocity_rewards) < 0.01  # ... progress is not.
+
+
+def test_reward_terms_at_key_points():
+  vr, pr = snake_task.velocity_reward, snake_task.power_reward
+  assert vr(0.1, 0.1) == 1.0
+  assert vr(0.1, 0.3) == pytest.approx(0.0, abs=1e-12)  # v_t + a1
+  assert vr(0.1, -0.1) == pytest.approx(0.0, abs=1e-12)  # v_t - a1
+  assert vr(0.1, 0.5) == 0.0 and vr(0.1, -2.0) == 0.0  # clipped beyond
+  assert vr(0.1, 0.2) == pytest.approx(0.5 ** 5)
+  assert pr(0.0) == 1.0 and pr(1.0) == 0.0
+  assert pr(0.1) == pytest.approx(0.9 ** (1 / 0.36))
+  assert snake_task.snake_reward(0.1, 0.2, 0.1) == pytest.approx(
+      0.5 ** 5 * 0.9 ** (1 / 0.36))
+
+
+def test_reward_uses_the_step_velocity_and_power(env):
+  env.reset()
+  for _ in range(20):
+    timestep = env.step(np.full(8, 0.5) * np.sin(np.arange(8)))
+  expected = snake_task.snake_reward(0.15, env.task.last_velocity,
+                                     env.task.last_normalised_power)
+  assert timestep.reward == pytest.approx(expected)
+  assert env.task.last_power > 0
+
+
+def test_step_power_integrates_every_substep(env):
+  """The step's power is the mean over its five substeps, not a sample.
+
+  Replays the step with plain mj_step on a copy of the state and recomputes
+  |qfrc_actuator * qvel| after every substep.
+  """
+  import mujoco  # pylint: disable=g-import-not-at-top
+  env.reset()
+  for _ in range(10):
+    env.step(np.full(8, 1.0))
+  model = env.physics.model.ptr
+  data = mujoco.MjData(model)
+  mujoco.mj_copyData(data, model, env.physics.data.ptr)
+  dof = env.physics.bind(env.task.snake.joints).dofadr
+  action = np.array([1.0, -1.0, 0.5, 0.2, -0.3, 1.2, -1.5, 0.0])
+  env.step(action)
+  data.ctrl[:] = action * snake_task.ACTION_TO_ANGLE
+  samples = []
+  for _ in range(5):
+    mujoco.mj_step(model, data)
+    samples.append(np.abs(data.qfrc_actuator[dof] * data.qvel[dof]))
+  np.testing.assert_allclose(env.task.last_joint_power,
+                             np.mean(samples, axis=0), rtol=1e-9)
+  assert np.ptp(np.array(samples)[:, 0]) > 0  # Substeps do differ.
+  np.testing.assert_allclose(env.physics.data.qpos, data.qpos, rtol=1e-12)
