@@ -96,7 +96,7 @@ def sample_table1_gaits(n: int, seed: int) -> list[tuple[float, ...]]:
   """n gaits drawn uniformly from the Table-1 grid."""
   from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
   rng = np.random.default_rng(seed)
-  axes = gait.TABLE1
+  axes = gait.TABLE1_VALUES
   return [tuple(float(rng.choice(axes[name])) for name in
                 ('omega', 'y', 'amplitude_deg', 'lambda_deg'))
           for _ in range(n)]

@@ -159,6 +159,10 @@ class TrackVelocity(composer.Task):
     cfg = self._snake.config
     self._n_joints = cfg.n_joints
     self._torque_limit = cfg.torque_limit
+    # P_hat per watt of total power: energy.normalised_power, precomputed
+    # because the reward needs it every step.
+    self._p_hat_per_watt = float(energy.normalised_power(
+        1.0, self._n_joints, self._torque_limit, self._phi_dot_max))
     self._ctrl_scale = (ACTION_TO_ANGLE if cfg.actuator == 'servo'
                         else cfg.force_limit / ACTION_LIMIT)
     self._reset_step_state()
@@ -213,9 +217,7 @@ class TrackVelocity(composer.Task):
   @property
   def last_normalised_power(self) -> float:
     """P_hat of the last step."""
-    return float(energy.normalised_power(
-        self._joint_power.sum(), self._n_joints, self._torque_limit,
-        self._phi_dot_max))
+    return float(self._joint_power.sum()) * self._p_hat_per_watt
 
   def action_spec(self, physics):
     del physics
@@ -252,8 +254,7 @@ class TrackVelocity(composer.Task):
     self._com_adr = slice(int(com.adr), int(com.adr) + 3)
     self._head_id = int(physics.bind(self._snake.head_site).element_id)
     self._tail_id = int(physics.bind(self._snake.tail_site).element_id)
-    self._dof_power = np.zeros(physics.model.nv)
-    self._dof_scratch = np.zeros(physics.model.nv)
+    self._dof_power = np.zeros((0, physics.model.nv))  # (substeps, nv)
 
   def before_step(self, physics, action, random_state):
     """Validates and applies the action; notes where the step starts."""
@@ -288,21 +289,21 @@ class TrackVelocity(composer.Task):
     """
     model, data = physics.model.ptr, physics.data.ptr
     warnings_before = data.warning.number[_INSTABILITY_WARNINGS].copy()
-    acc, scratch = self._dof_power, self._dof_scratch
-    acc[:] = 0.0
-    for _ in range(n_substeps):
+    if self._dof_power.shape[0] != n_substeps:
+      self._dof_power = np.zeros((n_substeps, model.nv))
+    signed_power = self._dof_power
+    qfrc_actuator, qvel = data.qfrc_actuator, data.qvel
+    for i in range(n_substeps):
       mujoco.mj_step2(model, data)
       mujoco.mj_step1(model, data)
-      np.multiply(data.qfrc_actuator, data.qvel, out=scratch)
-      np.abs(scratch, out=scratch)
-      acc += scratch
+      np.multiply(qfrc_actuator, qvel, out=signed_power[i])
     raised = data.warning.number[_INSTABILITY_WARNINGS] > warnings_before
     if raised.any():
       names = [mujoco.mjtWarning(int(w)).name
                for w in _INSTABILITY_WARNINGS[raised]]
       raise control.PhysicsError(
           f'MuJoCo reported {", ".join(names)} at t = {data.time:.3f} s')
-    self._joint_power = acc[self._dof] / n_substeps
+    self._joint_power = np.abs(signed_power[:, self._dof]).mean(axis=0)
 
   def after_step(self, physics, random_state):
     """Computes the step's forward progress velocity."""
