@@ -37,7 +37,7 @@ WHEEL_RADIUS = 0.05  # m
 WHEEL_TRACK = 0.20  # m, centre-to-centre distance of a module's two wheels.
 WHEEL_DAMPING = 0.001  # N m s / rad, passive damping of each wheel hinge.
 FRICTION = 1.0  # sliding friction coefficient, wheel on floor.
-SERVO_KP = 50.0  # N / rad of position error, before the force limit.
+SERVO_KP = 25.0  # N / rad of position error, before the force limit.
 SERVO_KV = 5.0  # N s / rad of joint speed.
 WHEEL_SOLIMP = (0.99, 0.999, 0.001)  # stiff wheel contacts: see README.
 

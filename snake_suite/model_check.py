@@ -53,12 +53,16 @@ def _gait_actions(params, steps: int) -> np.ndarray:
 
 
 def measure(actions: np.ndarray, physics_timestep: float = (
-    arena_lib.PHYSICS_TIMESTEP), skip: int = 100) -> MotionStats:
-  """Runs one episode of `actions` and measures it after `skip` steps."""
+    arena_lib.PHYSICS_TIMESTEP), skip: int = 100,
+            **snake_constants) -> MotionStats:
+  """Runs one episode of `actions` and measures it after `skip` steps.
+
+  `snake_constants` override `SnakeConfig` fields, to compare variants.
+  """
   steps = len(actions)
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'target_velocity': 0.1, 'episode_steps': steps, 'random': 0,
-      'physics_timestep': physics_timestep})
+      'physics_timestep': physics_timestep, **snake_constants})
   env.reset()
   physics = env.physics
   model, data = physics.model.ptr, physics.data.ptr

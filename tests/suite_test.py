@@ -160,18 +160,17 @@ def test_shaking_in_place_earns_no_velocity_reward():
   env = suite.load('snake', 'track_velocity',
                    task_kwargs={'target_velocity': 0.15, 'random': 0})
   env.reset()
-  head = env.physics.named.data.site_xpos['snake/head']
-  previous = head.copy()
-  head_speeds, velocity_rewards = [], []
+  previous = env.physics.named.data.site_xpos['snake/head'].copy()
+  head_rewards, velocity_rewards = [], []
   for k in range(200):
-    action = 0.8 * np.sin(2 * np.pi * 0.5 * k * 0.05) * np.ones(8)
-    env.step(action)
-    head = env.physics.named.data.site_xpos['snake/head']
-    head_speeds.append(np.linalg.norm(head - previous) / 0.05)
-    previous = head.copy()
+    env.step(1.2 * np.sin(2 * np.pi * 0.5 * k * 0.05) * np.ones(8))
+    head = env.physics.named.data.site_xpos['snake/head'].copy()
+    head_speed = np.linalg.norm(head - previous) / 0.05
+    previous = head
+    head_rewards.append(snake_task.velocity_reward(0.15, head_speed))
     velocity_rewards.append(
         snake_task.velocity_reward(0.15, env.task.last_velocity))
-  assert np.mean(head_speeds) > 0.1  # A head-speed reward would be fooled...
+  assert np.mean(head_rewards) > 0.15  # A head-speed reward would be fooled...
   assert np.mean(velocity_rewards) < 0.01  # ... progress is not.
 
 
