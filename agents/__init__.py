@@ -1,0 +1,3 @@
+"""Controllers and searches: PPO, the gait equation and its baselines."""
+
+from snake_suite.agents.gait import GaitEquation

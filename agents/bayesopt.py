@@ -1,0 +1,358 @@
+"""Bayesian optimisation of the gait equation (paper section 4.2), with Optuna.
+
+    snake-suite bayesopt --out runs/bayesopt
+
+The paper's protocol: 12 trials with omega fixed at 0.25, 0.5, ..., 3.0
+rad/s; each optimises (y, A, lambda) within Table 1's bounds with 10
+exploration and 100 guided evaluations, minimising energy per distance.
+
+Choices:
+* Library: Optuna's `GPSampler` (a Gaussian process with log EI, fitted by
+  Optuna; no GP code here) over an SQLite study per omega, as the issue
+  measured (about 70 ms per proposal in 4-D with 100 observations).
+* Exploration: the first `n_startup` evaluations of each study are a
+  seeded Latin hypercube, enqueued into the study when it is created
+  (better spread than 10 uniform draws; `GPSampler(n_startup_trials=...)`
+  then models from the 11th evaluation on).
+* Objective (`--objective`, default 'appv'): APPV P / v in J/m, or COT or
+  P / P_floor. The GP models log10 of it, which has the same minimiser and
+  keeps one very wasteful gait from flattening the model. Gaits that do not
+  move forward (v < MIN_PROGRESS_MPS) or diverge get the finite penalty
+  PENALTY[objective] (above every forward Table 1 gait's value), and
+  values above the penalty are capped to it, so the GP never sees inf.
+* Parallelism: the 12 studies advance in lockstep: each round asks one
+  evaluation of every unfinished study and evaluates the round as one batch
+  in the batched engine (or as Ray tasks). Each study stays sequential, as
+  in the paper, and the rollout threads stay busy.
+* Reproducible and resumable: each proposal comes from a sampler seeded by
+  (seed, study, trial number), so it depends only on the study's history,
+  which the database holds. A killed run loses nothing: evaluations asked
+  but not told (RUNNING) are evaluated again from their stored parameters
+  (the simulation is deterministic), then the run goes on; the rerun
+  arrives at the same trials as an uninterrupted run.
+
+Outputs in `--out`: `bayesopt.db` (the studies), `bayesopt_results.csv`
+(every evaluation, the grid's columns plus `study`, `trial`, `objective`),
+`bayesopt_best.csv` (the best set per omega).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+from typing import Mapping, Sequence
+
+import mujoco
+import numpy as np
+import pandas as pd
+import tqdm
+
+from snake_suite import batched
+from snake_suite import evaluation
+from snake_suite.agents import gait
+from snake_suite.agents import search
+
+KIND = 'bayesopt'
+DATABASE = 'bayesopt.db'
+RESULTS_TABLE = 'bayesopt_results.csv'
+BEST_TABLE = 'bayesopt_best.csv'
+N_STARTUP = 10  # the paper's exploration samples per trial.
+N_GUIDED = 100  # the paper's exploitation samples per trial.
+OPTIMISED = ('y', 'amplitude_deg', 'lambda_deg')  # omega is fixed per study.
+# Objective name -> result column; all are minimised.
+OBJECTIVES = {'appv': 'appv_j_per_m', 'cot': 'cot',
+              'p_over_floor': 'p_over_floor'}
+MIN_PROGRESS_MPS = 0.005  # below this a gait counts as not moving forward.
+# Finite stand-ins for "no progress", above every forward Table 1 gait: the
+# grid's APPV reaches ~400 J/m (median ~50), COT ~3.6, P / P_floor ~6500.
+# The COT penalty is the APPV one over m g (m = 11.7 kg).
+PENALTY = {'appv': 1e3, 'cot': 1e3 / (11.7 * 9.81), 'p_over_floor': 1e5}
+
+
+def study_name(omega: float) -> str:
+  return f'omega_{omega:.4f}'
+
+
+def objective_value(row: Mapping, objective: str) -> float:
+  """The value minimised: the capped, penalised objective (see module doc)."""
+  penalty = PENALTY[objective]
+  value = float(row[OBJECTIVES[objective]])
+  if (bool(row['diverged']) or not np.isfinite(row['velocity_mps']) or
+      row['velocity_mps'] < MIN_PROGRESS_MPS or not np.isfinite(value)):
+    return penalty
+  return min(value, penalty)
+
+
+def startup_points(n: int, seed: int, bounds: Mapping[str, tuple[float, float]]
+                   ) -> list[dict[str, float]]:
+  """A seeded Latin hypercube over the optimised parameters' bounds."""
+  from scipy.stats import qmc  # pylint: disable=g-import-not-at-top
+  unit = qmc.LatinHypercube(d=len(OPTIMISED), seed=seed).random(n)
+  lo = np.array([bounds[k][0] for k in OPTIMISED])
+  hi = np.array([bounds[k][1] for k in OPTIMISED])
+  points = qmc.scale(unit, lo, hi)
+  return [dict(zip(OPTIMISED, map(float, p))) for p in points]
+
+
+def _distributions(bounds):
+  import optuna  # pylint: disable=g-import-not-at-top
+  return {k: optuna.distributions.FloatDistribution(*bounds[k])
+          for k in OPTIMISED}
+
+
+def derived_seed(*keys: int) -> int:
+  """A 32-bit seed from (seed, study, trial...): independent streams."""
+  return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])
+
+
+class _Study:
+  """One omega's Optuna study and its reproducible proposals."""
+
+  def __init__(self, storage, index: int, omega: float, seed: int,
+               n_startup: int, n_total: int, bounds):
+    import optuna  # pylint: disable=g-import-not-at-top
+    self._optuna = optuna
+    self.index, self.omega = index, omega
+    self._seed, self._n_startup, self._n_total = seed, n_startup, n_total
+    self._distributions = _distributions(bounds)
+    self._storage = storage
+    self.study = optuna.create_study(storage=storage,
+                                     study_name=study_name(omega),
+                                     direction='minimize',
+                                     load_if_exists=True)
+    self._study_id = storage.get_study_id_from_name(study_name(omega))
+    # Enqueue what a killed run may not have (enqueuing is per trial).
+    trials = self.study.get_trials(deepcopy=False)
+    points = startup_points(n_startup, derived_seed(seed, index), bounds)
+    for point in points[len(trials):]:
+      self.study.enqueue_trial(point)
+
+  def trials(self, state):
+    return self.study.get_trials(deepcopy=False, states=(state,))
+
+  @property
+  def n_startup(self) -> int:
+    return self._n_startup
+
+  @property
+  def n_complete(self) -> int:
+    return len(self.trials(self._optuna.trial.TrialState.COMPLETE))
+
+  def next_trial(self):
+    """A stale RUNNING trial to finish, a new one, or None when done.
+
+    Returns:
+      (trial number, {parameter: value}) or None.
+    """
+    state = self._optuna.trial.TrialState
+    running = self.trials(state.RUNNING)
+    if running:
+      return running[0].number, dict(running[0].params)
+    if self.n_complete >= self._n_total:
+      return None
+    number = len(self.study.get_trials(deepcopy=False))
+    with warnings.catch_warnings():
+      # deterministic_objective is experimental; the simulation is exact.
+      warnings.simplefilter('ignore',
+                            self._optuna.exceptions.ExperimentalWarning)
+      self.study.sampler = self._optuna.samplers.GPSampler(
+          seed=derived_seed(self._seed, self.index, number),
+          n_startup_trials=self._n_startup, deterministic_objective=True)
+    trial = self.study.ask(self._distributions)
+    return trial.number, dict(trial.params)
+
+  def tell(self, number: int, objective: float, row: Mapping) -> None:
+    """Stores the evaluation's row with the trial, then tells log10."""
+    trial_id = self._storage.get_trial_id_from_study_id_trial_number(
+        self._study_id, number)
+    for key, item in row.items():
+      if key not in gait.PARAMETER_COLUMNS.values():
+        self._storage.set_trial_user_attr(trial_id, key, _jsonable(item))
+    self._storage.set_trial_user_attr(trial_id, 'objective_value',
+                                      float(objective))
+    self.study.tell(number, float(np.log10(objective)))
+
+
+def _jsonable(value):
+  if isinstance(value, (np.bool_, bool)):
+    return bool(value)
+  if isinstance(value, (np.integer,)):
+    return int(value)
+  if isinstance(value, (np.floating, float)):
+    return float(value)
+  return value
+
+
+def bayesopt_settings(omegas, bounds, n_startup, n_guided, objective, steps,
+                      skip, seed, task_kwargs) -> dict:
+  return {'omegas': [float(w) for w in omegas],
+          'bounds': {k: [float(b) for b in bounds[k]] for k in OPTIMISED},
+          'n_startup': n_startup, 'n_guided': n_guided,
+          'objective': objective, 'objective_transform': 'log10',
+          'min_progress_mps': MIN_PROGRESS_MPS,
+          'penalty': PENALTY[objective], 'steps': steps, 'skip': skip,
+          'seed': seed, 'task_kwargs': dict(task_kwargs or {}),
+          'sampler': 'optuna.samplers.GPSampler',
+          'mujoco_version': mujoco.__version__,
+          'model_sha256': search.model_sha256(steps, seed, task_kwargs)}
+
+
+def bayesopt(out_dir: str, *,
+             omegas: Sequence[float] = gait.TABLE1_VALUES['omega'],
+             n_startup: int = N_STARTUP, n_guided: int = N_GUIDED,
+             objective: str = 'appv', steps: int = evaluation.EPISODE_STEPS,
+             skip: int = evaluation.SKIP_STEPS, seed: int = 0,
+             nthread: int = batched.DEFAULT_THREADS,
+             executor: str = 'local', address: str | None = None,
+             task_kwargs: Mapping | None = None, progress: bool = True,
+             max_rounds: int | None = None) -> pd.DataFrame | None:
+  """Runs (or resumes) the paper's 12 BO trials into `out_dir`.
+
+  Args:
+    out_dir: The run's folder.
+    omegas: The fixed omega of each study, rad/s.
+    n_startup: Exploration evaluations per study.
+    n_guided: GP-guided evaluations per study.
+    objective: A key of `OBJECTIVES`.
+    steps, skip, seed: The protocol; `seed` also seeds the samplers.
+    nthread: Rollout threads (local) or local Ray CPUs.
+    executor: 'local' or 'ray'.
+    address: A running Ray cluster (ray only).
+    task_kwargs: Task or snake constants.
+    progress: Show a tqdm bar.
+    max_rounds: Stop after this many rounds (tests; None: until done).
+
+  Returns:
+    Every evaluation as a table once all studies are done, else None.
+
+  Raises:
+    ValueError: Bad arguments, or `out_dir` holds a different run.
+  """
+  if objective not in OBJECTIVES:
+    raise ValueError(f'objective must be one of {sorted(OBJECTIVES)}, got '
+                     f'{objective!r}.')
+  if n_startup < 1 or n_guided < 0:
+    raise ValueError(f'need n_startup >= 1 and n_guided >= 0, got '
+                     f'{n_startup}, {n_guided}.')
+  evaluation.check_protocol(steps, skip)
+  bounds = {k: gait.TABLE1_RANGES[k] for k in OPTIMISED}
+  omegas = [float(w) for w in omegas]
+  gait.check_parameters(np.array(omegas), 0.1, 40.0, 40.0)
+  settings = bayesopt_settings(omegas, bounds, n_startup, n_guided,
+                               objective, steps, skip, seed, task_kwargs)
+  search.claim_folder(out_dir, KIND, settings)
+  import optuna  # pylint: disable=g-import-not-at-top
+  optuna.logging.set_verbosity(optuna.logging.WARNING)
+  storage = optuna.storages.RDBStorage(
+      f'sqlite:///{os.path.abspath(os.path.join(out_dir, DATABASE))}')
+  n_total = n_startup + n_guided
+  studies = [_Study(storage, i, w, seed, n_startup, n_total, bounds)
+             for i, w in enumerate(omegas)]
+  started, start_time = search.utc_now(), time.perf_counter()
+  done = sum(min(s.n_complete, n_total) for s in studies)
+  bar = tqdm.tqdm(total=n_total * len(studies), initial=done, unit='eval',
+                  desc='bayesopt', disable=not progress)
+  engine_kwargs = {'steps': steps, 'skip': skip, 'seed': seed,
+                   'task_kwargs': dict(task_kwargs or {})}
+  runner = None
+  rounds = 0
+  try:
+    while max_rounds is None or rounds < max_rounds:
+      batch = [(s, s.next_trial()) for s in studies]
+      batch = [(s, t) for s, t in batch if t is not None]
+      if not batch:
+        break
+      if runner is None:
+        runner = search.make_executor(executor, engine_kwargs, nthread,
+                                      address)
+      params = pd.DataFrame([{
+          gait.PARAMETER_COLUMNS['omega']: s.omega,
+          **{gait.PARAMETER_COLUMNS[k]: p[k] for k in OPTIMISED}}
+                             for s, (_, p) in batch])
+      table = search.run_batch(runner, params)
+      for (s, (number, _)), row in zip(batch, table.to_dict('records')):
+        s.tell(number, objective_value(row, objective), row)
+      bar.update(len(batch))
+      rounds += 1
+  finally:
+    bar.close()
+    if runner is not None:
+      runner.close()
+  search.log_run(out_dir, {'started': started,
+                           'wall_s': time.perf_counter() - start_time,
+                           'rounds': rounds, 'executor': executor,
+                           'nthread': nthread,
+                           'load_average_at_end': list(os.getloadavg())})
+  if any(s.n_complete < n_total or s.next_trial() is not None
+         for s in studies):
+    return None
+  table = results_table(studies, objective)
+  evaluation.write_table(table, os.path.join(out_dir, RESULTS_TABLE))
+  evaluation.write_table(best_per_study(table),
+                         os.path.join(out_dir, BEST_TABLE))
+  return table
+
+
+def results_table(studies, objective: str) -> pd.DataFrame:
+  """Every completed evaluation from the studies' databases, in order."""
+  import optuna  # pylint: disable=g-import-not-at-top
+  rows = []
+  for s in studies:
+    for trial in s.trials(optuna.trial.TrialState.COMPLETE):
+      rows.append({
+          'study': study_name(s.omega), 'trial': trial.number,
+          gait.PARAMETER_COLUMNS['omega']: s.omega,
+          **{gait.PARAMETER_COLUMNS[k]: trial.params[k] for k in OPTIMISED},
+          **trial.user_attrs,
+          'objective': objective,
+          'phase': 'startup' if trial.number < s.n_startup else 'guided'})
+  leading = ('study', 'trial') + tuple(gait.PARAMETER_COLUMNS.values())
+  return evaluation.results_table(rows, leading=leading)
+
+
+def best_per_study(table: pd.DataFrame) -> pd.DataFrame:
+  """The evaluation with the least objective value of each study."""
+  best = table.loc[table.groupby('study', sort=False)['objective_value']
+                   .idxmin()]
+  return best.reset_index(drop=True)
+
+
+# --- Command line ------------------------------------------------------------
+
+def add_subparser(subparsers) -> None:
+  parser = subparsers.add_parser(
+      'bayesopt', help='Bayesian optimisation of the gait equation, one '
+                       'study per omega (paper section 4.2; resumable)')
+  search.add_protocol_arguments(parser)
+  parser.add_argument('--omega', type=search.float_list, default=None,
+                      help='comma-separated omegas, one study each '
+                           '(default: Table 1)')
+  parser.add_argument('--startup', type=int, default=N_STARTUP,
+                      help='exploration evaluations per study')
+  parser.add_argument('--guided', type=int, default=N_GUIDED,
+                      help='GP-guided evaluations per study')
+  parser.add_argument('--objective', choices=sorted(OBJECTIVES),
+                      default='appv', help='minimised (log10) objective')
+  parser.add_argument('--max-rounds', type=int, default=None,
+                      help='stop after this many rounds (resume later)')
+  parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+  table = bayesopt(args.out, omegas=args.omega or gait.TABLE1_VALUES['omega'],
+                   n_startup=args.startup, n_guided=args.guided,
+                   objective=args.objective, steps=args.steps,
+                   skip=args.skip, seed=args.seed, nthread=args.threads,
+                   executor=args.executor, address=args.address,
+                   progress=not args.no_progress, max_rounds=args.max_rounds)
+  if table is None:
+    print(f'partial run saved in {args.out}; rerun the same command to '
+          'resume.')
+    return 0
+  best = best_per_study(table)
+  print(best[['study', 'omega_rad_s', 'y', 'amplitude_deg', 'lambda_deg',
+              'velocity_mps', 'power_w', 'appv_j_per_m']].to_string(
+                  index=False))
+  return 0

@@ -1,0 +1,109 @@
+"""The shipped gait-equation baselines: grid search and BO result tables.
+
+    from snake_suite import baselines
+    grid = baselines.load_baseline_table('grid')
+
+The tables were produced by `snake-suite grid-search` and `snake-suite
+bayesopt` on the default model; `baseline_metadata()` holds the commands,
+versions, settings and wall times. Users compare against them without
+recomputing (about half an hour on two cores).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import json
+import os
+import platform
+import shutil
+
+import pandas as pd
+
+import snake_suite
+from snake_suite import evaluation
+
+PACKAGE_FOLDER = 'pretrained'
+TABLES = {
+    'grid': 'grid_results.csv.gz',  # the 6480 Table 1 sets.
+    'bayesopt': 'bayesopt_results.csv',  # every BO evaluation.
+    'bayesopt_best': 'bayesopt_best.csv',  # the best set per omega.
+}
+METADATA = 'baselines_meta.json'
+
+
+def _resource(name: str):
+  return importlib.resources.files('snake_suite').joinpath(PACKAGE_FOLDER,
+                                                            name)
+
+
+def load_baseline_table(name: str) -> pd.DataFrame:
+  """One shipped table, in the shared result format (units in the names).
+
+  Args:
+    name: 'grid', 'bayesopt' or 'bayesopt_best'.
+
+  Raises:
+    ValueError: Unknown name.
+    FileNotFoundError: The package was installed without its tables.
+  """
+  if name not in TABLES:
+    raise ValueError(f'Unknown baseline table {name!r}; valid: '
+                     f'{sorted(TABLES)}.')
+  resource = _resource(TABLES[name])
+  with importlib.resources.as_file(resource) as path:
+    if not path.exists():
+      raise FileNotFoundError(f'{path} is missing: the baselines were not '
+                              'shipped with this installation.')
+    return evaluation.read_table(path)
+
+
+def baseline_metadata() -> dict:
+  """Commands, versions, settings and wall times of the shipped runs."""
+  return json.loads(_resource(METADATA).read_text(encoding='utf-8'))
+
+
+def _run_record(out_dir: str, command: str) -> dict:
+  """Command, settings and wall time of a finished search folder."""
+  with open(os.path.join(out_dir, 'manifest.json'), encoding='utf-8') as f:
+    manifest = json.load(f)
+  with open(os.path.join(out_dir, 'runs.json'), encoding='utf-8') as f:
+    runs = json.load(f)
+  return {'command': command, 'kind': manifest['kind'],
+          'settings': manifest['settings'],
+          'invocations': runs,
+          'wall_s_total': sum(r['wall_s'] for r in runs)}
+
+
+def export(grid_dir: str, bayesopt_dir: str, grid_command: str,
+           bayesopt_command: str, package_dir: str | None = None) -> dict:
+  """Copies finished runs' tables into the package, with their metadata.
+
+  Args:
+    grid_dir, bayesopt_dir: Finished `grid-search` and `bayesopt` folders.
+    grid_command, bayesopt_command: The command lines that produced them.
+    package_dir: Destination; default the package's `pretrained` folder.
+
+  Returns:
+    The metadata written to `baselines_meta.json`.
+  """
+  package_dir = package_dir or os.path.join(
+      os.path.dirname(os.path.abspath(__file__)), PACKAGE_FOLDER)
+  os.makedirs(package_dir, exist_ok=True)
+  grid = evaluation.read_table(os.path.join(grid_dir, 'grid_results.csv'))
+  evaluation.write_table(grid, os.path.join(package_dir, TABLES['grid']))
+  for name in ('bayesopt', 'bayesopt_best'):
+    shutil.copyfile(os.path.join(bayesopt_dir, TABLES[name]),
+                    os.path.join(package_dir, TABLES[name]))
+  meta = {
+      'snake_suite_version': snake_suite.__version__,
+      'machine': {'cpus': os.cpu_count(), 'processor': platform.processor(),
+                  'python': platform.python_version()},
+      'grid': {**_run_record(grid_dir, grid_command), 'n_sets': len(grid),
+               'n_diverged': int(grid['diverged'].sum())},
+      'bayesopt': _run_record(bayesopt_dir, bayesopt_command),
+      'tables': TABLES,
+  }
+  with open(os.path.join(package_dir, METADATA), 'w', encoding='utf-8') as f:
+    json.dump(meta, f, indent=2, sort_keys=True)
+    f.write('\n')
+  return meta

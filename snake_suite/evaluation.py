@@ -1,0 +1,300 @@
+"""The one evaluation protocol every controller is measured with.
+
+An episode of `steps` control steps (1000) on the default task; the first
+`skip` (200) are acceleration and discarded (the paper, section 4.1). The
+remaining steps give:
+
+  velocity_mps    mean of the task's per-step progress velocity (centre of
+                  mass displacement along the tail-to-head heading, per
+                  second; `TrackVelocity.last_velocity`),
+  power_w         mean total actuator power P = sum_j |tau_j dphi_j|,
+  power_j<i>_w    the power profile P_bar_1..N (head joint first),
+  normalised_power  P_hat of the mean power,
+  appv_j_per_m    APPV = P / v, energy per metre,
+  cot             P / (m g v),
+  p_over_floor    P over the least power any gait needs at v
+                  (`energy.power_floor`).
+
+Ratios are of the window means (mean P over mean v), not means of per-step
+ratios, as in the paper. Where v <= 0 they are inf.
+
+`evaluate` steps the dm_env environment with any `policy(timestep) ->
+action`; `snake_suite.batched` computes the same figures for many gaits at
+once with `mujoco.rollout`. Both hand their per-step velocities and joint
+powers to `summarise`, so the figures are defined in one place. Results are
+table rows (`RESULT_COLUMNS`, units in the names), written by `write_table`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import tempfile
+from typing import Callable, Iterable, Mapping
+
+import dm_env
+import numpy as np
+import pandas as pd
+
+from snake_suite import energy
+from snake_suite import snake as snake_task
+from snake_suite import suite
+
+EPISODE_STEPS = 1000  # the paper's test run.
+SKIP_STEPS = 200  # steps of acceleration left out.
+DOMAIN, TASK = 'snake', 'track_velocity'
+N_JOINTS = 8  # columns of the power profile (the default snake).
+PROFILE_COLUMNS = tuple(f'power_j{j}_w' for j in range(1, N_JOINTS + 1))
+METRIC_COLUMNS = ('velocity_mps', 'power_w') + PROFILE_COLUMNS + (
+    'normalised_power', 'appv_j_per_m', 'cot', 'p_over_floor')
+# Every table row: controller metadata, the figures, then protocol settings.
+RESULT_COLUMNS = ('controller',) + METRIC_COLUMNS + (
+    'diverged', 'target_velocity_mps', 'steps', 'skip', 'seed')
+
+_FILE_MODE = 0o644  # result tables are for everyone to read.
+
+Policy = Callable[[dm_env.TimeStep], np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class ProtocolConstants:
+  """The robot constants the efficiency figures need (from the model)."""
+
+  mass_kg: float
+  n_joints: int
+  n_wheels: int
+  wheel_damping: float
+  wheel_radius_m: float
+  friction: float
+  torque_limit_nm: float
+  phi_dot_max: float
+  control_timestep_s: float
+
+  @property
+  def normal_force_n(self) -> float:
+    """Mean normal force per wheel, m g / n_wheels."""
+    return self.mass_kg * energy.GRAVITY / self.n_wheels
+
+
+def protocol_constants(env) -> ProtocolConstants:
+  """Reads the constants from a loaded snake environment."""
+  task = env.task
+  config = task.snake.config
+  mass = float(env.physics.bind(task.snake.root_body).subtreemass)
+  return ProtocolConstants(
+      mass_kg=mass, n_joints=config.n_joints, n_wheels=config.n_wheels,
+      wheel_damping=config.wheel_damping, wheel_radius_m=config.wheel_radius,
+      friction=config.friction, torque_limit_nm=config.torque_limit,
+      phi_dot_max=task.phi_dot_max, control_timestep_s=task.control_timestep)
+
+
+def check_protocol(steps: int, skip: int) -> None:
+  """Raises ValueError unless 0 <= skip < steps."""
+  if not isinstance(steps, (int, np.integer)) or steps < 1:
+    raise ValueError(f'steps must be an integer >= 1, got {steps!r}.')
+  if not isinstance(skip, (int, np.integer)) or not 0 <= skip < steps:
+    raise ValueError(f'skip must be an integer in [0, steps), got {skip!r} '
+                     f'with steps={steps}.')
+
+
+def make_environment(target_velocity: float | None = None, steps: int =
+                     EPISODE_STEPS, seed: int = 0,
+                     task_kwargs: Mapping | None = None) -> dm_env.Environment:
+  """The protocol's environment: the default task, `steps` long.
+
+  Both engines build their model here, so they simulate the same robot.
+  """
+  kwargs = dict(task_kwargs or {})
+  kwargs.setdefault('episode_steps', steps)
+  if kwargs['episode_steps'] < steps:
+    raise ValueError(f"task_kwargs['episode_steps'] = "
+                     f"{kwargs['episode_steps']} is shorter than "
+                     f'steps={steps}.')
+  if target_velocity is not None:
+    kwargs['target_velocity'] = target_velocity
+  kwargs['random'] = seed
+  return suite.load(DOMAIN, TASK, task_kwargs=kwargs)
+
+
+def model_fingerprint(env) -> str:
+  """sha256 of the environment's MJCF: a changed robot invalidates results.
+
+  Searches store it with their settings, so that resuming a run across a
+  change of a model constant is refused instead of mixing two robots.
+  """
+  xml = env.task.root_entity.mjcf_model.to_xml_string()
+  return hashlib.sha256(xml.encode('utf-8')).hexdigest()
+
+
+def _ratio(numerator: np.ndarray, denominator: np.ndarray) -> np.ndarray:
+  """numerator / denominator, inf where the denominator is <= 0."""
+  return np.asarray(energy.appv(numerator, denominator), dtype=np.float64)
+
+
+def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
+              skip: int, constants: ProtocolConstants
+              ) -> dict[str, np.ndarray]:
+  """The protocol's figures from per-step data (vectorised over a batch).
+
+  Args:
+    step_velocity: Progress velocity of each control step, m/s, shape
+      (..., steps).
+    step_joint_power: Per-joint power of each step (substep mean), W, shape
+      (..., steps, n_joints).
+    skip: Leading steps to leave out.
+    constants: See `protocol_constants`.
+
+  Returns:
+    A dict from each `METRIC_COLUMNS` name to an array of shape (...).
+  """
+  velocity = np.asarray(step_velocity, dtype=np.float64)[..., skip:].mean(-1)
+  profile = energy.power_profile(
+      np.asarray(step_joint_power, dtype=np.float64)[..., skip:, :])
+  power = profile.sum(axis=-1)
+  c = constants
+  floor = energy.power_floor(velocity, c.n_wheels, c.wheel_damping,
+                             c.wheel_radius_m, c.normal_force_n, c.friction)
+  figures = {'velocity_mps': velocity, 'power_w': power}
+  for j, column in enumerate(PROFILE_COLUMNS[:c.n_joints]):
+    figures[column] = profile[..., j]
+  figures['normalised_power'] = np.asarray(energy.normalised_power(
+      power, c.n_joints, c.torque_limit_nm, c.phi_dot_max))
+  figures['appv_j_per_m'] = _ratio(power, velocity)
+  figures['cot'] = np.asarray(
+      energy.cost_of_transport(power, velocity, c.mass_kg), dtype=np.float64)
+  figures['p_over_floor'] = _ratio(power, floor)
+  return figures
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalResult:
+  """The protocol's figures for one controller at one target velocity.
+
+  A diverged simulation gives NaN figures and `diverged=True`.
+  """
+
+  velocity_mps: float
+  power_w: float
+  power_profile_w: tuple[float, ...]
+  normalised_power: float
+  appv_j_per_m: float
+  cot: float
+  p_over_floor: float
+  diverged: bool
+  target_velocity_mps: float
+  steps: int
+  skip: int
+  seed: int
+
+  def as_row(self, controller: str = '', **columns) -> dict:
+    """A table row: `RESULT_COLUMNS` plus `columns` (e.g. parameters)."""
+    row = {'controller': controller, **columns}
+    for field in dataclasses.fields(self):
+      value = getattr(self, field.name)
+      if field.name == 'power_profile_w':
+        row.update(zip(PROFILE_COLUMNS, value))
+      else:
+        row[field.name] = value
+    return row
+
+
+def _nan_figures(n_joints: int) -> dict[str, np.ndarray]:
+  figures = {c: np.array(np.nan) for c in METRIC_COLUMNS}
+  for column in PROFILE_COLUMNS[n_joints:]:
+    del figures[column]
+  return figures
+
+
+def evaluate(policy: Policy, target_velocity: float | None = None,
+             steps: int = EPISODE_STEPS, skip: int = SKIP_STEPS,
+             seed: int = 0, task_kwargs: Mapping | None = None) -> EvalResult:
+  """Runs the shared protocol: one episode of the default task.
+
+  Args:
+    policy: A callable `policy(timestep) -> action` (gait, PPO, ...).
+    target_velocity: v_t in m/s shown to the policy; None keeps the task's
+      default (the first entry of its training schedule, 0.05 m/s).
+    steps: Control steps in the episode.
+    skip: Leading steps left out of the figures.
+    seed: Seed of the environment.
+    task_kwargs: Further task or snake constants (see `suite.load`).
+
+  Returns:
+    An `EvalResult`; a diverged simulation ends the episode and gives NaN
+    figures with `diverged=True` instead of raising.
+
+  Raises:
+    ValueError: Invalid steps/skip or task arguments, or a bad action.
+  """
+  check_protocol(steps, skip)
+  env = make_environment(target_velocity, steps, seed, task_kwargs)
+  task = env.task
+  constants = protocol_constants(env)
+  velocity = np.zeros(steps)
+  joint_power = np.zeros((steps, constants.n_joints))
+  timestep = env.reset()
+  diverged = False
+  for k in range(steps):
+    try:
+      timestep = env.step(policy(timestep))
+    except snake_task.SimulationDivergedError:
+      diverged = True
+      break
+    velocity[k] = task.last_velocity
+    joint_power[k] = task.last_joint_power
+  figures = (_nan_figures(constants.n_joints) if diverged else
+             summarise(velocity, joint_power, skip, constants))
+  return EvalResult(
+      velocity_mps=float(figures['velocity_mps']),
+      power_w=float(figures['power_w']),
+      power_profile_w=tuple(float(figures[c]) for c in
+                            PROFILE_COLUMNS[:constants.n_joints]),
+      normalised_power=float(figures['normalised_power']),
+      appv_j_per_m=float(figures['appv_j_per_m']),
+      cot=float(figures['cot']),
+      p_over_floor=float(figures['p_over_floor']),
+      diverged=diverged, target_velocity_mps=task.target_velocity,
+      steps=steps, skip=skip, seed=seed)
+
+
+# --- Result tables -----------------------------------------------------------
+
+def results_table(rows: Iterable[Mapping],
+                  leading: tuple[str, ...] = ()) -> pd.DataFrame:
+  """Rows to a DataFrame: `leading` columns, `RESULT_COLUMNS`, the rest."""
+  table = pd.DataFrame(list(rows))
+  known = [c for c in leading + RESULT_COLUMNS if c in table.columns]
+  extra = [c for c in table.columns if c not in known]
+  return table[known + extra]
+
+
+def write_table(table: pd.DataFrame, path: str | os.PathLike) -> None:
+  """Writes CSV (gzip for a .gz path) atomically, floats round-tripping.
+
+  The file appears complete or not at all: it is written under a temporary
+  name in the same folder, then renamed.
+  """
+  path = os.fspath(path)
+  folder = os.path.dirname(os.path.abspath(path))
+  os.makedirs(folder, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.',
+                             suffix='.tmp', dir=folder)
+  os.close(fd)
+  try:
+    compression = 'gzip' if path.endswith('.gz') else None
+    # mtime=0: the same table gives the same bytes.
+    if compression:
+      compression = {'method': 'gzip', 'mtime': 0}
+    table.to_csv(tmp, index=False, compression=compression)
+    os.chmod(tmp, _FILE_MODE)  # mkstemp's files are private (0600).
+    os.replace(tmp, path)
+  except BaseException:
+    if os.path.exists(tmp):
+      os.remove(tmp)
+    raise
+
+
+def read_table(path_or_buffer) -> pd.DataFrame:
+  """Reads a table written by `write_table` (floats exactly)."""
+  return pd.read_csv(path_or_buffer, compression='infer')

@@ -1,0 +1,46 @@
+"""The shipped grid and BO tables load and describe themselves."""
+
+import numpy as np
+import pytest
+
+from snake_suite import baselines
+from snake_suite import evaluation
+from snake_suite import figures
+from snake_suite.agents import gait
+
+
+def test_grid_table_is_the_full_table1_grid():
+  grid = baselines.load_baseline_table('grid')
+  assert len(grid) == 6480
+  assert set(evaluation.RESULT_COLUMNS) <= set(grid.columns)
+  for name, column in gait.PARAMETER_COLUMNS.items():
+    np.testing.assert_allclose(sorted(grid[column].unique()),
+                               gait.TABLE1_VALUES[name])
+  meta = baselines.baseline_metadata()
+  assert meta['grid']['n_sets'] == 6480
+  assert meta['grid']['n_diverged'] == int(grid.diverged.sum())
+  assert (grid.steps == 1000).all() and (grid.skip == 200).all()
+
+
+def test_bayesopt_tables_hold_every_evaluation_and_the_best():
+  rows = baselines.load_baseline_table('bayesopt')
+  best = baselines.load_baseline_table('bayesopt_best')
+  settings = baselines.baseline_metadata()['bayesopt']['settings']
+  per_study = settings['n_startup'] + settings['n_guided']
+  assert rows.groupby('study').size().tolist() == [per_study] * 12
+  assert len(best) == 12
+  for _, row in best.iterrows():
+    assert row.objective_value == rows[rows.study == row.study
+                                       ].objective_value.min()
+
+
+def test_envelope_of_the_shipped_baselines():
+  envelope = figures.default_envelope()
+  assert len(envelope) > 5
+  v = envelope.velocity_mps.to_numpy()
+  assert np.isfinite(figures.envelope_power_at(v[len(v) // 2]))
+
+
+def test_unknown_table_is_named():
+  with pytest.raises(ValueError, match='Unknown baseline table'):
+    baselines.load_baseline_table('ppo')
