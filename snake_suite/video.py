@@ -1,0 +1,230 @@
+"""Videos and the paper's montage (Figure 2) of recorded episodes.
+
+Frames are rendered after the episode from its recorded joint positions
+(`Episode.qpos`) with `mujoco.Renderer` and a free `mujoco.MjvCamera` that
+tracks the snake's centre of mass: the model gets no camera, and the
+episode's own simulation is not touched. Rendering needs an OpenGL backend
+(`MUJOCO_GL`, which snake_suite sets to 'egl' unless set); videos need
+imageio with its ffmpeg plugin. Where either is missing, the functions here
+raise `RenderingUnavailableError` saying what to install.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import pathlib
+import subprocess
+import sys
+from typing import Iterable, Iterator, Sequence
+
+import numpy as np
+
+from snake_suite import recording
+
+WIDTH, HEIGHT = 320, 240  # px: Mesa's software EGL renders ~20 frames/s.
+CAMERA_DISTANCE = 3.5  # m from the centre of mass: the 3.15 m snake fits.
+CAMERA_ELEVATION = -70.0  # deg, looking down at the floor.
+CAMERA_AZIMUTH = 90.0  # deg: the snake's +x heading runs left to right.
+MONTAGE_INTERVAL_S = 0.15  # s between montage frames, the paper's 3 steps.
+MONTAGE_FRAMES = 8  # frames per montage row.
+MONTAGE_VELOCITIES = (0.05, 0.25)  # m/s, the paper's two rows.
+
+_INSTALL_HINT = (
+    'Offscreen rendering needs an OpenGL backend: MUJOCO_GL=egl needs '
+    "libEGL and Mesa (Debian: 'apt-get install libegl1 libgl1-mesa-dri'); "
+    "MUJOCO_GL=osmesa needs 'apt-get install libosmesa6' and "
+    "'pip install PyOpenGL'; MUJOCO_GL=glfw needs a display.")
+_PROBE = """
+import mujoco
+model = mujoco.MjModel.from_xml_string(
+    '<mujoco><worldbody><geom size="1"/></worldbody></mujoco>')
+with mujoco.Renderer(model, 8, 8) as renderer:
+  renderer.update_scene(mujoco.MjData(model))
+  assert renderer.render().shape == (8, 8, 3)
+"""
+
+
+class RenderingUnavailableError(RuntimeError):
+  """No OpenGL backend or no video writer: the message says what to install."""
+
+
+@functools.lru_cache(maxsize=None)
+def rendering_problem() -> str | None:
+  """None where offscreen rendering works, else why not and what to install.
+
+  Probes in a subprocess: a broken GL driver may abort a process rather than
+  raise.
+  """
+  env = dict(os.environ)
+  env.setdefault('MUJOCO_GL', 'egl')
+  try:
+    result = subprocess.run([sys.executable, '-c', _PROBE], env=env,
+                            capture_output=True, text=True, timeout=120)
+  except (OSError, subprocess.TimeoutExpired) as e:
+    return f'The rendering probe failed to run ({e}). {_INSTALL_HINT}'
+  if result.returncode:
+    last = (result.stderr.strip().splitlines() or ['no output'])[-1]
+    return (f"MuJoCo cannot render offscreen with MUJOCO_GL="
+            f"{env['MUJOCO_GL']!r} ({last}). {_INSTALL_HINT}")
+  return None
+
+
+def video_writer_problem() -> str | None:
+  """None where mp4 files can be written, else what to install."""
+  try:
+    import imageio  # pylint: disable=g-import-not-at-top,unused-import
+    import imageio_ffmpeg  # pylint: disable=g-import-not-at-top,unused-import
+  except ImportError as e:
+    return (f"Writing mp4 needs imageio and imageio-ffmpeg ({e}): "
+            "'pip install imageio imageio-ffmpeg'.")
+  return None
+
+
+def _require(problem: str | None) -> None:
+  if problem:
+    raise RenderingUnavailableError(problem)
+
+
+def tracking_camera(physics, snake):
+  """A free camera that follows the snake's centre of mass from above."""
+  import mujoco  # pylint: disable=g-import-not-at-top
+  camera = mujoco.MjvCamera()
+  camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+  camera.trackbodyid = int(physics.bind(snake.root_body).element_id)
+  camera.distance = CAMERA_DISTANCE
+  camera.elevation = CAMERA_ELEVATION
+  camera.azimuth = CAMERA_AZIMUTH
+  return camera
+
+
+def iter_frames(env, episode: recording.Episode,
+                steps: Sequence[int] | None = None, width: int = WIDTH,
+                height: int = HEIGHT) -> Iterator[np.ndarray]:
+  """Renders an episode's states from the tracking camera, one at a time.
+
+  Args:
+    env: The environment the episode ran in (its model is rendered; its
+      state is left as it is).
+    episode: An episode with `qpos` (recorded by `EpisodeCapture`).
+    steps: Which states (0 = after reset); all of them if None.
+    width, height: Frame size in px.
+
+  Yields:
+    uint8 frames of shape (height, width, 3).
+
+  Raises:
+    RenderingUnavailableError: No OpenGL backend works.
+    ValueError: The episode has no qpos, or a step is out of range.
+  """
+  if episode.qpos is None:
+    raise ValueError('The episode has no qpos to render: record it with '
+                     'EpisodeCapture (or pass qpos to Episode).')
+  steps = range(episode.steps + 1) if steps is None else list(steps)
+  if any(not 0 <= k <= episode.steps for k in steps):
+    raise ValueError(f'steps must lie in [0, {episode.steps}].')
+  _require(rendering_problem())
+  return _frames(env, episode.qpos, steps, width, height)
+
+
+def _frames(env, qpos, steps, width, height) -> Iterator[np.ndarray]:
+  import mujoco  # pylint: disable=g-import-not-at-top
+  model = env.physics.model.ptr
+  if (width > model.vis.global_.offwidth or
+      height > model.vis.global_.offheight):
+    model = model.__copy__()
+    model.vis.global_.offwidth = max(width, model.vis.global_.offwidth)
+    model.vis.global_.offheight = max(height, model.vis.global_.offheight)
+  data = mujoco.MjData(model)
+  camera = tracking_camera(env.physics, env.task.snake)
+  with mujoco.Renderer(model, height, width) as renderer:
+    for k in steps:
+      data.qpos[:] = qpos[k]
+      mujoco.mj_forward(model, data)
+      renderer.update_scene(data, camera=camera)
+      yield renderer.render()
+
+
+def render_frames(env, episode: recording.Episode,
+                  steps: Sequence[int] | None = None, width: int = WIDTH,
+                  height: int = HEIGHT) -> np.ndarray:
+  """`iter_frames` as one array, shape (len(steps), height, width, 3)."""
+  return np.stack(list(iter_frames(env, episode, steps, width, height)))
+
+
+def write_video(path: str | pathlib.Path, frames: Iterable[np.ndarray],
+                fps: float) -> tuple[pathlib.Path, int]:
+  """Writes uint8 frames (each (H, W, 3)) to an mp4 file (H.264).
+
+  Frames are streamed to the encoder: an iterator keeps memory flat.
+
+  Returns:
+    (path, number of frames).
+
+  Raises:
+    RenderingUnavailableError: imageio or imageio-ffmpeg is missing.
+  """
+  _require(video_writer_problem())
+  import imageio.v2 as imageio  # pylint: disable=g-import-not-at-top
+  path = pathlib.Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  count = 0
+  with imageio.get_writer(path, fps=fps, codec='libx264',
+                          macro_block_size=8) as writer:
+    for frame in frames:
+      writer.append_data(frame)
+      count += 1
+  return path, count
+
+
+def montage_steps(control_timestep: float, start: int,
+                  n_frames: int = MONTAGE_FRAMES,
+                  interval_s: float = MONTAGE_INTERVAL_S) -> list[int]:
+  """The states shown: every `interval_s` from step `start`.
+
+  Raises:
+    ValueError: The interval is not a whole number of control steps.
+  """
+  stride = interval_s / control_timestep
+  if abs(stride - round(stride)) > 1e-6 or round(stride) < 1:
+    raise ValueError(f'interval_s {interval_s} is not a whole number of '
+                     f'{control_timestep} s control steps.')
+  return [start + i * round(stride) for i in range(n_frames)]
+
+
+def save_montage(path: str | pathlib.Path,
+                 rows: Sequence[tuple[str, np.ndarray, Sequence[float]]],
+                 title: str | None = None) -> pathlib.Path:
+  """Draws frame rows like the paper's Figure 2 and saves the figure.
+
+  Args:
+    path: Image file (png, pdf...).
+    rows: (label, frames (n, H, W, 3), frame times in s) per row.
+    title: Figure title.
+  """
+  import matplotlib  # pylint: disable=g-import-not-at-top
+  matplotlib.use('Agg')
+  import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+  n_cols = max(len(frames) for _, frames, _ in rows)
+  height, width = rows[0][1].shape[1:3]
+  fig, axes = plt.subplots(
+      len(rows), n_cols, squeeze=False,
+      figsize=(1.6 * n_cols, (1.6 * height / width + 0.3) * len(rows) + 0.4))
+  for r, (label, frames, times) in enumerate(rows):
+    for c, ax in enumerate(axes[r]):
+      ax.set_xticks([])
+      ax.set_yticks([])
+      if c < len(frames):
+        ax.imshow(frames[c])
+        ax.set_title(f'{times[c]:.2f} s', fontsize=7)
+      else:
+        ax.axis('off')
+    axes[r][0].set_ylabel(label, fontsize=8)
+  if title:
+    fig.suptitle(title, fontsize=9)
+  fig.tight_layout()
+  path = pathlib.Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fig.savefig(path, dpi=150)
+  plt.close(fig)
+  return path
