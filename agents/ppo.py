@@ -1,0 +1,517 @@
+"""PPO for continuous actions on dm_env environments (Bing et al. 2019, sec. 5).
+
+Read like CleanRL's `ppo_continuous_action.py`: one `PPOConfig` dataclass,
+an `Agent` with a Gaussian policy (state-independent log-std) and a separate
+value network, a visible GAE loop and named loss terms. From SB3 it takes
+running observation (and return) normalisation, frozen at evaluation and
+saved with the model, and bootstrapping at time limits: a dm_env episode
+that ends LAST with discount 1 was cut by the clock, not finished, so its
+last reward is followed by `gamma * V(final observation)`.
+
+The training loop, checkpoints and the `train` command are in `ppo_train`;
+the parallel environments in `rollout_workers`.
+
+    from snake_suite.agents import ppo
+    policy = ppo.load_pretrained()      # policy(timestep) -> action
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import io
+import json
+import os
+import pathlib
+import tempfile
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions.normal import Normal
+
+from snake_suite import snake
+
+OBS_DIM = 26  # the paper's observation (Table 2).
+ACT_DIM = 8  # one servo target per joint.
+CHECKPOINT_FORMAT = 'snake_suite.ppo/1'
+PRETRAINED_POLICY = 'ppo_policy.pt'
+PRETRAINED_CONFIG = 'ppo_policy.json'
+
+
+@dataclasses.dataclass
+class PPOConfig:
+  """Every hyperparameter of a training run; saved with its checkpoints."""
+
+  seed: int = 1
+  """Seeds torch (weights, action noise, minibatches) and the environments."""
+  total_timesteps: int = 3_000_000
+  """Environment steps of the whole run (the paper's 3 M)."""
+  num_workers: int = 2
+  """Worker processes stepping environment copies (0: in the learner)."""
+  envs_per_worker: int = 8
+  """Environment copies per worker; the policy acts on all in one batch."""
+  num_steps: int = 128
+  """Steps per copy per rollout; batch = num_steps * number of copies."""
+  learning_rate: float = 3e-4
+  """Adam step size."""
+  anneal_lr: bool = True
+  """Decay the learning rate linearly to 0 over the run."""
+  gamma: float = 0.99
+  """Discount factor."""
+  gae_lambda: float = 0.95
+  """lambda of generalised advantage estimation."""
+  num_minibatches: int = 4
+  """Minibatches per epoch; minibatch = batch / num_minibatches."""
+  update_epochs: int = 10
+  """Passes over each batch."""
+  norm_adv: bool = True
+  """Normalise advantages per minibatch."""
+  clip_coef: float = 0.2
+  """Surrogate clipping epsilon."""
+  clip_vloss: bool = False
+  """Clip value updates too (SB3 leaves this off: it depends on reward scale)."""
+  ent_coef: float = 0.0
+  """Entropy bonus coefficient."""
+  vf_coef: float = 0.5
+  """Value loss coefficient."""
+  max_grad_norm: float = 0.5
+  """Global gradient norm clip."""
+  target_kl: float | None = None
+  """Stop an update's epochs once approx_kl exceeds this (None: never)."""
+  policy_hidden: tuple[int, ...] = (200, 200)
+  """Hidden ReLU layers of the policy (the paper's 26-200-200-8)."""
+  value_hidden: tuple[int, ...] = (200, 200)
+  """Hidden ReLU layers of the separate value network."""
+  init_log_std: float = -1.6
+  """Initial log std of the action noise (std 0.2 of the +-1.5 range). With
+  -0.5 (std 0.6) the noise itself jerked the servos (45 W) and a pilot had
+  not learned to cut power after 180 k steps; -1.6 learned in 100 k."""
+  norm_obs: bool = True
+  """Running mean/std normalisation of observations."""
+  norm_reward: bool = True
+  """Scale rewards by the running std of the discounted return (SB3)."""
+  clip_obs: float = 10.0
+  """Clip normalised observations to +-clip_obs."""
+  clip_reward: float = 10.0
+  """Clip scaled rewards to +-clip_reward."""
+  schedule: tuple[float, ...] = snake.TRAINING_SCHEDULE
+  """Target velocities, m/s, iterated one per episode (the paper's)."""
+  warmup_episodes: int = 100
+  """The first episodes all use warmup_velocity (the paper: 100)."""
+  warmup_velocity: float = 0.10
+  """Target velocity of the warm-up episodes, m/s."""
+  episode_steps: int = snake.EPISODE_STEPS
+  """Control steps per episode."""
+  checkpoint_every: int = 10
+  """Write a checkpoint every this many updates (and at the end)."""
+  torch_threads: int = 1
+  """Torch threads of the update phase. 2 is 1.6x faster on an idle 2-core
+  machine but 20x slower when another process holds a core (OpenMP threads
+  wait for each other), so 1 by default."""
+
+  def __post_init__(self):
+    self.policy_hidden = tuple(int(h) for h in self.policy_hidden)
+    self.value_hidden = tuple(int(h) for h in self.value_hidden)
+    self.schedule = tuple(float(v) for v in self.schedule)
+    if self.batch_size % self.num_minibatches:
+      raise ValueError(f'batch_size {self.batch_size} (num_steps * num_envs) '
+                       f'must be divisible by num_minibatches '
+                       f'{self.num_minibatches}.')
+
+  @property
+  def num_envs(self) -> int:
+    return max(self.num_workers, 1) * self.envs_per_worker
+
+  @property
+  def batch_size(self) -> int:
+    return self.num_steps * self.num_envs
+
+  @property
+  def minibatch_size(self) -> int:
+    return self.batch_size // self.num_minibatches
+
+  @property
+  def num_updates(self) -> int:
+    return max(1, -(-self.total_timesteps // self.batch_size))
+
+  def to_dict(self) -> dict[str, Any]:
+    return dataclasses.asdict(self)
+
+  @classmethod
+  def from_dict(cls, values: dict[str, Any]) -> 'PPOConfig':
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(values) - fields
+    if unknown:
+      raise ValueError(f'unknown PPOConfig fields {sorted(unknown)}.')
+    return cls(**values)
+
+
+# --- Networks -----------------------------------------------------------------
+
+def layer_init(layer: nn.Linear, std: float = np.sqrt(2),
+               bias_const: float = 0.0) -> nn.Linear:
+  nn.init.orthogonal_(layer.weight, std)
+  nn.init.constant_(layer.bias, bias_const)
+  return layer
+
+
+def _mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int,
+         out_std: float) -> nn.Sequential:
+  layers, width = [], in_dim
+  for h in hidden:
+    layers += [layer_init(nn.Linear(width, h)), nn.ReLU()]
+    width = h
+  layers.append(layer_init(nn.Linear(width, out_dim), std=out_std))
+  return nn.Sequential(*layers)
+
+
+class Agent(nn.Module):
+  """Gaussian policy with state-independent log-std, and a value network."""
+
+  def __init__(self, config: PPOConfig, obs_dim: int = OBS_DIM,
+               act_dim: int = ACT_DIM):
+    super().__init__()
+    self.critic = _mlp(obs_dim, config.value_hidden, 1, out_std=1.0)
+    self.actor_mean = _mlp(obs_dim, config.policy_hidden, act_dim,
+                           out_std=0.01)
+    self.actor_logstd = nn.Parameter(
+        torch.full((1, act_dim), float(config.init_log_std)))
+
+  def get_value(self, x: torch.Tensor) -> torch.Tensor:
+    return self.critic(x)
+
+  def get_action_and_value(self, x: torch.Tensor,
+                           action: torch.Tensor | None = None,
+                           generator: torch.Generator | None = None):
+    """Samples (or scores) an action; returns action, log-prob, entropy, V."""
+    action_mean = self.actor_mean(x)
+    action_std = torch.exp(self.actor_logstd.expand_as(action_mean))
+    probs = Normal(action_mean, action_std)
+    if action is None:
+      noise = torch.randn(action_mean.shape, generator=generator)
+      action = action_mean + action_std * noise
+    return (action, probs.log_prob(action).sum(1), probs.entropy().sum(1),
+            self.critic(x))
+
+
+# --- Normalisation (SB3's RunningMeanStd) --------------------------------------
+
+class RunningMeanStd:
+  """Running mean and variance, merged batch by batch (Chan et al.)."""
+
+  def __init__(self, shape: tuple[int, ...] = (), epsilon: float = 1e-4):
+    self.mean = np.zeros(shape, np.float64)
+    self.var = np.ones(shape, np.float64)
+    self.count = epsilon
+
+  def update(self, x: np.ndarray) -> None:
+    x = np.asarray(x, np.float64)
+    batch_mean, batch_var, batch_count = x.mean(0), x.var(0), x.shape[0]
+    delta = batch_mean - self.mean
+    total = self.count + batch_count
+    self.mean = self.mean + delta * batch_count / total
+    m2 = (self.var * self.count + batch_var * batch_count
+          + delta ** 2 * self.count * batch_count / total)
+    self.var = m2 / total
+    self.count = total
+
+  def state_dict(self) -> dict[str, Any]:
+    return {'mean': torch.from_numpy(np.array(self.mean)),
+            'var': torch.from_numpy(np.array(self.var)),
+            'count': float(self.count)}
+
+  def load_state_dict(self, state: dict[str, Any]) -> None:
+    mean = state['mean'].numpy().astype(np.float64)
+    if mean.shape != self.mean.shape:
+      raise ValueError(f'normaliser shape {mean.shape}, expected '
+                       f'{self.mean.shape}')
+    self.mean, self.var = mean, state['var'].numpy().astype(np.float64)
+    self.count = float(state['count'])
+
+
+def normalize_obs(obs: np.ndarray, rms: RunningMeanStd,
+                  config: PPOConfig) -> np.ndarray:
+  """Frozen normalisation: (obs - mean) / std, clipped; float32."""
+  if not config.norm_obs:
+    return np.asarray(obs, np.float32)
+  out = (obs - rms.mean) / np.sqrt(rms.var + 1e-8)
+  return np.clip(out, -config.clip_obs, config.clip_obs).astype(np.float32)
+
+
+# --- Advantages ---------------------------------------------------------------
+
+def compute_gae(rewards: np.ndarray, values: np.ndarray, ends: np.ndarray,
+                end_discounts: np.ndarray, final_values: np.ndarray,
+                next_value: np.ndarray, gamma: float,
+                gae_lambda: float) -> tuple[np.ndarray, np.ndarray]:
+  """GAE(lambda) over a rollout of shape (num_steps, num_envs).
+
+  Args:
+    rewards: r_t of each step.
+    values: V(s_t) of the observation each action was taken in.
+    ends: 1 where step t ended its episode (dm_env LAST), else 0.
+    end_discounts: The environment's discount at step t; read where
+      ends[t]: 1 at a time limit (bootstrap), 0 at a true termination.
+    final_values: V(final observation) where ends[t], else ignored.
+    next_value: V of the observation after the rollout's last step.
+    gamma: Discount factor.
+    gae_lambda: GAE lambda.
+
+  Returns:
+    (advantages, returns), both shaped like `rewards`.
+  """
+  num_steps = rewards.shape[0]
+  advantages = np.zeros_like(rewards, dtype=np.float64)
+  lastgaelam = 0.0
+  for t in reversed(range(num_steps)):
+    nextnonterminal = 1.0 - ends[t]
+    nextvalues = next_value if t == num_steps - 1 else values[t + 1]
+    # After an episode end the next state is the final observation, worth
+    # gamma * discount * V(final): the clock cut the episode, it goes on.
+    bootstrap = (nextnonterminal * nextvalues
+                 + ends[t] * end_discounts[t] * final_values[t])
+    delta = rewards[t] + gamma * bootstrap - values[t]
+    lastgaelam = delta + gamma * gae_lambda * nextnonterminal * lastgaelam
+    advantages[t] = lastgaelam
+  return advantages, advantages + values
+
+
+def explained_variance(y_pred: np.ndarray, y_true: np.ndarray) -> float:
+  var_y = np.var(y_true)
+  return float('nan') if var_y == 0 else float(1 - np.var(y_true - y_pred)
+                                               / var_y)
+
+
+# --- The update ---------------------------------------------------------------
+
+def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer,
+               batch: dict[str, torch.Tensor], config: PPOConfig,
+               generator: torch.Generator) -> dict[str, float]:
+  """Minibatch epochs of the clipped surrogate; returns the update's stats."""
+  b_obs, b_actions = batch['obs'], batch['actions']
+  b_logprobs, b_advantages = batch['logprobs'], batch['advantages']
+  b_returns, b_values = batch['returns'], batch['values']
+  batch_size, minibatch_size = config.batch_size, config.minibatch_size
+  clipfracs = []
+  approx_kl = old_approx_kl = torch.tensor(0.0)
+  for _ in range(config.update_epochs):
+    b_inds = torch.randperm(batch_size, generator=generator)
+    for start in range(0, batch_size, minibatch_size):
+      mb_inds = b_inds[start:start + minibatch_size]
+      _, newlogprob, entropy, newvalue = agent.get_action_and_value(
+          b_obs[mb_inds], b_actions[mb_inds])
+      logratio = newlogprob - b_logprobs[mb_inds]
+      ratio = logratio.exp()
+      with torch.no_grad():
+        old_approx_kl = (-logratio).mean()
+        approx_kl = ((ratio - 1) - logratio).mean()
+        clipfracs.append(
+            ((ratio - 1.0).abs() > config.clip_coef).float().mean().item())
+
+      mb_advantages = b_advantages[mb_inds]
+      if config.norm_adv:
+        mb_advantages = ((mb_advantages - mb_advantages.mean())
+                         / (mb_advantages.std() + 1e-8))
+
+      pg_loss1 = -mb_advantages * ratio
+      pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef,
+                                              1 + config.clip_coef)
+      pg_loss = torch.max(pg_loss1, pg_loss2).mean()
+
+      newvalue = newvalue.view(-1)
+      if config.clip_vloss:
+        v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
+        v_clipped = b_values[mb_inds] + torch.clamp(
+            newvalue - b_values[mb_inds], -config.clip_coef, config.clip_coef)
+        v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
+        v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
+      else:
+        v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+
+      entropy_loss = entropy.mean()
+      loss = pg_loss - config.ent_coef * entropy_loss + v_loss * config.vf_coef
+
+      optimizer.zero_grad()
+      loss.backward()
+      nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+      optimizer.step()
+
+    if config.target_kl is not None and approx_kl > config.target_kl:
+      break
+
+  return {
+      'pg_loss': pg_loss.item(),
+      'v_loss': v_loss.item(),
+      'entropy': entropy_loss.item(),
+      'old_approx_kl': old_approx_kl.item(),
+      'approx_kl': approx_kl.item(),
+      'clipfrac': float(np.mean(clipfracs)),
+      'explained_variance': explained_variance(b_values.numpy(),
+                                               b_returns.numpy()),
+      'action_std': float(agent.actor_logstd.detach().exp().mean()),
+  }
+
+
+# --- Checkpoints --------------------------------------------------------------
+
+class CheckpointError(ValueError):
+  """A checkpoint file that cannot be read or does not fit this code."""
+
+
+def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> None:
+  """Writes `state` atomically: a temporary file, then os.replace."""
+  path = pathlib.Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  state = dict(state, format=CHECKPOINT_FORMAT)
+  fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + '.',
+                             suffix='.tmp')
+  try:
+    with os.fdopen(fd, 'wb') as f:
+      torch.save(state, f)
+      f.flush()
+      os.fsync(f.fileno())
+    os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide a shipped policy.
+    os.replace(tmp, path)
+  except BaseException:
+    if os.path.exists(tmp):
+      os.unlink(tmp)
+    raise
+
+
+def load_checkpoint(path: str | os.PathLike,
+                    required: tuple[str, ...] = ('config', 'agent',
+                                                 'obs_rms')
+                    ) -> dict[str, Any]:
+  """Reads a checkpoint with `weights_only=True` and checks its format.
+
+  Raises:
+    FileNotFoundError: No file at `path`.
+    CheckpointError: The file is corrupt, of another format, or lacks keys.
+  """
+  path = pathlib.Path(path)
+  if not path.is_file():
+    raise FileNotFoundError(f'no PPO checkpoint at {path}')
+  try:
+    data = path.read_bytes()
+    state = torch.load(io.BytesIO(data), weights_only=True)
+  except Exception as e:  # pylint: disable=broad-except
+    raise CheckpointError(f'{path}: not a readable PPO checkpoint '
+                          f'({type(e).__name__}: {e}); delete or replace '
+                          'it.') from e
+  if not isinstance(state, dict) or state.get('format') != CHECKPOINT_FORMAT:
+    found = state.get('format') if isinstance(state, dict) else type(state)
+    raise CheckpointError(f'{path}: format {found!r}, expected '
+                          f'{CHECKPOINT_FORMAT!r}.')
+  missing = [k for k in required if k not in state]
+  if missing:
+    raise CheckpointError(f'{path}: checkpoint lacks {missing}.')
+  try:
+    state['config'] = PPOConfig.from_dict(state['config'])
+  except (TypeError, ValueError) as e:
+    raise CheckpointError(f'{path}: incompatible config ({e}).') from e
+  return state
+
+
+def agent_from_state(state: dict[str, Any], path) -> Agent:
+  """Builds the Agent of a loaded checkpoint; names `path` on mismatch."""
+  agent = Agent(state['config'])
+  try:
+    agent.load_state_dict(state['agent'])
+  except (RuntimeError, KeyError) as e:
+    raise CheckpointError(f'{path}: weights do not fit the saved config '
+                          f'({e}).') from e
+  return agent
+
+
+# --- Deterministic policy -----------------------------------------------------
+
+class PPOPolicy:
+  """A trained policy as `policy(timestep) -> action`, like the gaits.
+
+  Acts with the mean action (no noise) on observations normalised with the
+  frozen training statistics, clipped to the action range. The forward pass
+  runs in numpy (float64) on a copy of the weights: a single observation
+  costs microseconds, with no torch thread pool to contend for the cores.
+  """
+
+  def __init__(self, agent: Agent, obs_rms: RunningMeanStd,
+               config: PPOConfig):
+    self.agent = agent.eval()
+    self.obs_rms = obs_rms
+    self.config = config
+    self._layers = [(m.weight.detach().double().numpy().T.copy(),
+                     m.bias.detach().double().numpy().copy())
+                    for m in agent.actor_mean if isinstance(m, nn.Linear)]
+
+  def mean_action(self, obs: np.ndarray) -> np.ndarray:
+    """The unclipped mean action for flat observations (..., obs_dim)."""
+    x = normalize_obs(obs, self.obs_rms, self.config).astype(np.float64)
+    for i, (weight, bias) in enumerate(self._layers):
+      x = x @ weight + bias
+      if i < len(self._layers) - 1:
+        x = np.maximum(x, 0.0)
+    return x
+
+  def __call__(self, timestep) -> np.ndarray:
+    obs = snake.flatten_observation(timestep.observation)
+    return np.clip(self.mean_action(obs), -snake.ACTION_LIMIT,
+                   snake.ACTION_LIMIT)
+
+
+def load_policy(path: str | os.PathLike) -> PPOPolicy:
+  """The deterministic policy of a training checkpoint or exported policy.
+
+  Raises:
+    FileNotFoundError: No file at `path`.
+    CheckpointError: Corrupt or incompatible file (the message names it).
+  """
+  state = load_checkpoint(path)
+  obs_rms = RunningMeanStd((OBS_DIM,))
+  try:
+    obs_rms.load_state_dict(state['obs_rms'])
+  except (KeyError, ValueError, AttributeError) as e:
+    raise CheckpointError(f'{path}: bad observation normaliser ({e}).') from e
+  return PPOPolicy(agent_from_state(state, path), obs_rms, state['config'])
+
+
+def export_policy(state: dict[str, Any], out_dir: str | os.PathLike,
+                  summary: dict[str, Any]) -> pathlib.Path:
+  """Writes the small shippable policy: weights + normaliser + config json.
+
+  Args:
+    state: A training state (as saved by `ppo_train`).
+    out_dir: Folder for `ppo_policy.pt` and `ppo_policy.json`.
+    summary: Plain data for the json (training command, log summary).
+
+  Returns:
+    The path of the policy file.
+  """
+  out_dir = pathlib.Path(out_dir)
+  config = state['config']
+  config = config.to_dict() if isinstance(config, PPOConfig) else config
+  path = out_dir / PRETRAINED_POLICY
+  save_checkpoint(path, {'config': config, 'agent': state['agent'],
+                         'obs_rms': state['obs_rms'],
+                         'global_step': state.get('global_step', 0)})
+  (out_dir / PRETRAINED_CONFIG).write_text(
+      json.dumps({'config': config, **summary}, indent=2) + '\n')
+  return path
+
+
+def load_pretrained() -> PPOPolicy:
+  """The policy shipped in `snake_suite/pretrained/` (deterministic).
+
+  Raises:
+    FileNotFoundError: The package was installed without the policy file.
+  """
+  resource = importlib.resources.files('snake_suite') / 'pretrained' / (
+      PRETRAINED_POLICY)
+  if not resource.is_file():
+    raise FileNotFoundError(
+        f'the pretrained PPO policy {resource} is missing from this '
+        'installation; train one with `snake-suite train --out DIR` and '
+        'load it with snake_suite.agents.ppo.load_policy(DIR/ppo_policy.pt).')
+  with importlib.resources.as_file(resource) as path:
+    return load_policy(path)

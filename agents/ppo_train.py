@@ -1,0 +1,516 @@
+"""PPO training loop, resumable checkpoints and `snake-suite train`.
+
+    snake-suite train --out runs/ppo_full           # the paper's 3 M steps
+    snake-suite train --out runs/ppo_full           # again: resumes
+
+DIR receives `checkpoint.pt` (every `checkpoint_every` updates, written
+atomically), `log.csv` (one row per update), `learning_curve.png`,
+`config.json` and, at the end, the shippable `ppo_policy.pt` +
+`ppo_policy.json`. A rerun with the same DIR loads the checkpoint (weights,
+optimizer, normalisers, RNG, step and episode counters, log) and goes on;
+the episodes that were in flight when the run stopped are restarted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import dataclasses
+import inspect
+import json
+import math
+import pathlib
+import shlex
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import tqdm
+
+from snake_suite import snake
+from snake_suite.agents import ppo
+from snake_suite.agents import rollout_workers
+
+CHECKPOINT = 'checkpoint.pt'
+LOG_CSV = 'log.csv'
+CURVE_PNG = 'learning_curve.png'
+CONFIG_JSON = 'config.json'
+PLOT_INTERVAL_S = 60.0  # least time between learning-curve redraws.
+# Config fields a rerun may change without starting over.
+RESUMABLE_OVERRIDES = ('total_timesteps', 'checkpoint_every')
+LOG_FIELDS = ('update', 'global_step', 'episodes', 'time_s', 'sps',
+              'collect_s', 'update_s', 'episode_return', 'reward_mean',
+              'velocity_error', 'power', 'learning_rate', 'pg_loss', 'v_loss',
+              'entropy', 'old_approx_kl', 'approx_kl', 'clipfrac',
+              'explained_variance', 'action_std')
+
+
+def _env_spec(config: ppo.PPOConfig) -> rollout_workers.EnvSpec:
+  return rollout_workers.EnvSpec(
+      'snake', 'track_velocity',
+      (('episode_steps', config.episode_steps),))
+
+
+def target_schedule(config: ppo.PPOConfig) -> rollout_workers.TargetSchedule:
+  return rollout_workers.TargetSchedule(
+      config.schedule, config.warmup_episodes, config.warmup_velocity)
+
+
+class Trainer:
+  """Holds one run's state; `train()` runs updates until the budget is spent.
+
+  Args:
+    config: Hyperparameters (ignored for the fields a checkpoint fixes).
+    state: A loaded checkpoint to resume from, or None for a fresh run.
+  """
+
+  def __init__(self, config: ppo.PPOConfig,
+               state: dict[str, Any] | None = None):
+    self.config = config
+    # Thread count first: results (even of the orthogonal init) depend on it.
+    torch.set_num_threads(config.torch_threads)
+    torch.manual_seed(config.seed)
+    self.generator = torch.Generator().manual_seed(config.seed)
+    self.agent = ppo.Agent(config)
+    self.optimizer = torch.optim.Adam(self.agent.parameters(),
+                                      lr=config.learning_rate, eps=1e-5)
+    self.obs_rms = ppo.RunningMeanStd((ppo.OBS_DIM,))
+    self.ret_rms = ppo.RunningMeanStd(())
+    self.update = 0
+    self.global_step = 0
+    self.episodes = 0
+    self.elapsed = 0.0
+    self.log: list[dict[str, float]] = []
+    self._workers = None  # the environments `collect` steps (`attach`).
+    self._obs = None  # their current observations.
+    if state is not None:
+      self._restore(state)
+
+  # --- state ---------------------------------------------------------------
+
+  def state_dict(self) -> dict[str, Any]:
+    return {
+        'config': self.config.to_dict(),
+        'agent': self.agent.state_dict(),
+        'optimizer': self.optimizer.state_dict(),
+        'obs_rms': self.obs_rms.state_dict(),
+        'ret_rms': self.ret_rms.state_dict(),
+        'rng': {'generator': self.generator.get_state(),
+                'torch': torch.get_rng_state()},
+        'update': self.update,
+        'global_step': self.global_step,
+        'episodes': self.episodes,
+        'elapsed': self.elapsed,
+        'log': self.log,
+    }
+
+  def _restore(self, state: dict[str, Any]) -> None:
+    self.agent.load_state_dict(state['agent'])
+    self.optimizer.load_state_dict(state['optimizer'])
+    self.obs_rms.load_state_dict(state['obs_rms'])
+    self.ret_rms.load_state_dict(state['ret_rms'])
+    self.generator.set_state(state['rng']['generator'])
+    torch.set_rng_state(state['rng']['torch'])
+    self.update = int(state['update'])
+    self.global_step = int(state['global_step'])
+    self.episodes = int(state['episodes'])
+    self.elapsed = float(state['elapsed'])
+    self.log = [dict(row) for row in state['log']]
+
+  # --- one update ------------------------------------------------------------
+
+  def _policy_step(self, obs: np.ndarray):
+    """Normalises (updating the statistics) and samples actions."""
+    if self.config.norm_obs:
+      self.obs_rms.update(obs)
+    nobs = torch.from_numpy(ppo.normalize_obs(obs, self.obs_rms, self.config))
+    with torch.no_grad():
+      action, logprob, _, value = self.agent.get_action_and_value(
+          nobs, generator=self.generator)
+    return nobs, action, logprob, value.view(-1)
+
+  def _value(self, obs: np.ndarray) -> np.ndarray:
+    nobs = torch.from_numpy(ppo.normalize_obs(obs, self.obs_rms, self.config))
+    with torch.no_grad():
+      return self.agent.get_value(nobs).view(-1).numpy().astype(np.float64)
+
+  def _scale_rewards(self, reward: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """SB3's reward normalisation: divide by the discounted return's std."""
+    if not self.config.norm_reward:
+      return reward
+    self._returns = self._returns * self.config.gamma + reward
+    self.ret_rms.update(self._returns)
+    self._returns[last] = 0.0
+    scaled = reward / np.sqrt(self.ret_rms.var + 1e-8)
+    return np.clip(scaled, -self.config.clip_reward, self.config.clip_reward)
+
+  def attach(self, workers: rollout_workers.RolloutWorkers) -> None:
+    """Starts fresh episodes in `workers`; `collect` steps them next."""
+    self._workers = workers
+    self._obs = workers.reset()
+    self._returns = np.zeros(workers.num_envs)  # for reward scaling.
+    self._episode_returns = np.zeros(workers.num_envs)
+
+  def collect(self):
+    """One rollout of num_steps per copy; returns (batch, stats)."""
+    c, workers, obs = self.config, self._workers, self._obs
+    n = workers.num_envs
+    shape = (c.num_steps, n)
+    b_obs = torch.zeros(shape + (ppo.OBS_DIM,))
+    b_actions = torch.zeros(shape + (ppo.ACT_DIM,))
+    b_logprobs, b_values = torch.zeros(shape), torch.zeros(shape)
+    rewards, ends, discounts, final_values = (np.zeros(shape) for _ in range(4))
+    raw_rewards, velocity_error, power = (np.zeros(shape) for _ in range(3))
+    finished_returns = []
+    for step in range(c.num_steps):
+      nobs, action, logprob, value = self._policy_step(obs)
+      b_obs[step], b_actions[step] = nobs, action
+      b_logprobs[step], b_values[step] = logprob, value
+      # Step with the clipped action, store the raw sample (as SB3 does).
+      clipped = np.clip(action.numpy(), -snake.ACTION_LIMIT,
+                        snake.ACTION_LIMIT)
+      out = workers.step(clipped)
+      raw_rewards[step] = out.reward
+      rewards[step] = self._scale_rewards(out.reward, out.last)
+      ends[step], discounts[step] = out.last, out.discount
+      velocity_error[step] = np.abs(out.target - out.velocity)
+      power[step] = out.power
+      self._episode_returns += out.reward
+      if out.last.any():
+        final_values[step, out.last] = self._value(out.final_obs[out.last])
+        finished_returns.extend(self._episode_returns[out.last])
+        self._episode_returns[out.last] = 0.0
+      obs = out.obs
+    self._obs = obs
+    next_value = self._value(obs)
+    advantages, returns = ppo.compute_gae(
+        rewards, b_values.numpy().astype(np.float64), ends, discounts,
+        final_values, next_value, c.gamma, c.gae_lambda)
+    batch = {
+        'obs': b_obs.reshape(-1, ppo.OBS_DIM),
+        'actions': b_actions.reshape(-1, ppo.ACT_DIM),
+        'logprobs': b_logprobs.reshape(-1),
+        'values': b_values.reshape(-1),
+        'advantages': torch.from_numpy(advantages.reshape(-1)).float(),
+        'returns': torch.from_numpy(returns.reshape(-1)).float(),
+    }
+    stats = {
+        'episode_return': (float(np.mean(finished_returns))
+                           if finished_returns else math.nan),
+        'reward_mean': float(raw_rewards.mean()),
+        'velocity_error': float(velocity_error.mean()),
+        'power': float(power.mean()),
+    }
+    return batch, stats
+
+  def make_workers(self) -> rollout_workers.RolloutWorkers:
+    """Worker processes for this run, starting at the next episode index."""
+    c = self.config
+    return rollout_workers.RolloutWorkers(
+        _env_spec(c), c.num_workers, c.envs_per_worker, c.seed,
+        first_episode=self.episodes, target_schedule=target_schedule(c))
+
+  def train(self, out_dir: pathlib.Path | None = None, progress: bool = True,
+            on_update: Callable[['Trainer'], None] | None = None,
+            workers: rollout_workers.RolloutWorkers | None = None,
+            until_update: int | None = None) -> None:
+    """Runs updates until the budget is spent; checkpoints into out_dir.
+
+    Args:
+      out_dir: Run folder for log.csv and checkpoints, or None.
+      progress: Show a tqdm bar.
+      on_update: Called after every update.
+      workers: Environments to keep using across calls (the caller closes
+        them); by default the call starts and closes its own.
+      until_update: Stop after this update instead of the last one.
+    """
+    c = self.config
+    stop = c.num_updates if until_update is None else min(until_update,
+                                                          c.num_updates)
+    if self.update >= stop:
+      return
+    own_workers = workers is None
+    if own_workers:
+      workers = self.make_workers()
+    if own_workers or workers is not self._workers:
+      self.attach(workers)
+    bar = tqdm.tqdm(total=stop * c.batch_size,
+                    initial=self.update * c.batch_size, unit='step',
+                    disable=not progress, dynamic_ncols=True)
+    try:
+      while self.update < stop:
+        start = time.perf_counter()
+        if c.anneal_lr:
+          frac = 1.0 - self.update / c.num_updates
+          self.optimizer.param_groups[0]['lr'] = frac * c.learning_rate
+        batch, stats = self.collect()
+        collected = time.perf_counter()
+        losses = ppo.ppo_update(self.agent, self.optimizer, batch, c,
+                                self.generator)
+        done = time.perf_counter()
+        self.update += 1
+        self.global_step += c.batch_size
+        self.episodes = workers.episodes_started()
+        self.elapsed += done - start
+        row = {
+            'update': self.update, 'global_step': self.global_step,
+            'episodes': self.episodes, 'time_s': self.elapsed,
+            'sps': c.batch_size / (done - start),
+            'collect_s': collected - start, 'update_s': done - collected,
+            'learning_rate': self.optimizer.param_groups[0]['lr'],
+            **stats, **losses}
+        self.log.append({k: float(row[k]) for k in LOG_FIELDS})
+        bar.update(c.batch_size)
+        bar.set_postfix(ret=f"{last_episode_return(self.log):.0f}",
+                        verr=f"{stats['velocity_error']:.3f}",
+                        sps=f"{row['sps']:.0f}")
+        if out_dir is not None:
+          _append_csv(out_dir / LOG_CSV, self.log[-1])
+          if (self.update % c.checkpoint_every == 0
+              or self.update == c.num_updates):
+            ppo.save_checkpoint(out_dir / CHECKPOINT, self.state_dict())
+        if on_update is not None:
+          on_update(self)
+    finally:
+      bar.close()
+      if own_workers:
+        workers.close()
+        self._workers = None
+
+
+def last_episode_return(log: list[dict[str, float]]) -> float:
+  """Mean return of the latest update in which episodes ended (NaN: none)."""
+  for row in reversed(log):
+    if not math.isnan(row['episode_return']):
+      return row['episode_return']
+  return math.nan
+
+
+# --- Files in the run folder --------------------------------------------------
+
+def _append_csv(path: pathlib.Path, row: dict[str, float]) -> None:
+  new = not path.exists()
+  with path.open('a', newline='') as f:
+    writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+    if new:
+      writer.writeheader()
+    writer.writerow(row)
+
+
+def _rewrite_csv(path: pathlib.Path, rows: list[dict[str, float]]) -> None:
+  tmp = path.with_suffix('.csv.tmp')
+  with tmp.open('w', newline='') as f:
+    writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+  tmp.replace(path)
+
+
+def plot_learning_curve(log: list[dict[str, float]],
+                        path: pathlib.Path) -> None:
+  """Episode return, velocity error, power and explained variance vs steps."""
+  import matplotlib  # pylint: disable=g-import-not-at-top
+  matplotlib.use('Agg')
+  import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+  steps = np.array([row['global_step'] for row in log]) / 1e6
+  panels = (('episode_return', 'episode return'),
+            ('velocity_error', '|v_t - v| (m/s)'),
+            ('power', 'power (W)'),
+            ('explained_variance', 'explained variance'))
+  fig, axes = plt.subplots(2, 2, figsize=(9, 6), sharex=True)
+  for ax, (key, label) in zip(axes.flat, panels):
+    values = np.array([row[key] for row in log])
+    keep = ~np.isnan(values)
+    ax.plot(steps[keep], values[keep], '.-' if key == 'episode_return'
+            else '-', lw=1)
+    ax.set_ylabel(label)
+    ax.grid(alpha=0.3)
+  for ax in axes[1]:
+    ax.set_xlabel('environment steps (M)')
+  fig.suptitle('PPO training (training rollouts, stochastic policy)')
+  fig.tight_layout()
+  tmp = path.with_name(path.stem + '.tmp.png')
+  fig.savefig(tmp, dpi=100)
+  plt.close(fig)
+  tmp.replace(path)
+
+
+def log_summary(log: list[dict[str, float]], window: int = 20) -> dict:
+  """Means over the first and last `window` updates, for the policy json."""
+  def mean(rows, key):
+    values = [r[key] for r in rows if not math.isnan(r[key])]
+    return float(np.mean(values)) if values else None
+  head, tail = log[:window], log[-window:]
+  return {
+      'updates': len(log),
+      'global_step': int(log[-1]['global_step']) if log else 0,
+      'train_time_s': float(log[-1]['time_s']) if log else 0.0,
+      **{f'first_{k}': mean(head, k) for k in ('episode_return',
+                                               'velocity_error', 'power')},
+      **{f'last_{k}': mean(tail, k) for k in ('episode_return',
+                                              'velocity_error', 'power')},
+  }
+
+
+def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
+        overrides: dict[str, Any] | None = None, progress: bool = True,
+        command: str | None = None) -> Trainer:
+  """Starts or resumes the run in `out_dir`; returns the finished Trainer.
+
+  Args:
+    config: Hyperparameters of a fresh run.
+    out_dir: Run folder; a checkpoint there is resumed.
+    overrides: Fields set explicitly (CLI flags). On resume they must equal
+      the saved config, except those in `RESUMABLE_OVERRIDES`.
+    progress: Show a tqdm bar.
+    command: The command line, recorded in the exported policy's json.
+
+  Raises:
+    ppo.CheckpointError: Unreadable or incompatible checkpoint, or overrides
+      that contradict it.
+  """
+  out_dir = pathlib.Path(out_dir)
+  out_dir.mkdir(parents=True, exist_ok=True)
+  checkpoint = out_dir / CHECKPOINT
+  state = None
+  if checkpoint.exists():
+    state = ppo.load_checkpoint(checkpoint)
+    saved = state['config']
+    for key, value in (overrides or {}).items():
+      if key in RESUMABLE_OVERRIDES:
+        setattr(saved, key, value)
+      elif getattr(saved, key) != value:
+        raise ppo.CheckpointError(
+            f'{checkpoint}: saved run has {key}={getattr(saved, key)!r}, '
+            f'the command asks for {value!r}; use another --out or drop '
+            'the flag.')
+    config = saved
+    for key in ('agent', 'optimizer', 'ret_rms', 'rng', 'update',
+                'global_step', 'episodes', 'elapsed', 'log'):
+      if key not in state:
+        raise ppo.CheckpointError(f'{checkpoint}: not a training checkpoint '
+                                  f'(no {key!r}).')
+  try:
+    trainer = Trainer(config, state)
+  except (RuntimeError, ValueError, KeyError, TypeError) as e:
+    raise ppo.CheckpointError(f'{checkpoint}: does not fit this code '
+                              f'({type(e).__name__}: {e}).') from e
+  if state is not None:
+    # Updates after the last checkpoint were lost with the process.
+    _rewrite_csv(out_dir / LOG_CSV, trainer.log)
+    print(f'resuming {checkpoint} at update {trainer.update} '
+          f'({trainer.global_step} steps)', file=sys.stderr)
+  elif (out_dir / LOG_CSV).exists():
+    (out_dir / LOG_CSV).unlink()
+  (out_dir / CONFIG_JSON).write_text(
+      json.dumps(config.to_dict(), indent=2) + '\n')
+
+  last_plot = [time.monotonic()]
+
+  def replot(t: Trainer) -> None:
+    # At checkpoints, at most every PLOT_INTERVAL_S: plotting takes ~0.3 s.
+    if (t.update % t.config.checkpoint_every == 0
+        and time.monotonic() - last_plot[0] > PLOT_INTERVAL_S):
+      plot_learning_curve(t.log, out_dir / CURVE_PNG)
+      last_plot[0] = time.monotonic()
+
+  trainer.train(out_dir, progress=progress, on_update=replot)
+  plot_learning_curve(trainer.log, out_dir / CURVE_PNG)
+  summary = {'command': command, 'log_summary': log_summary(trainer.log)}
+  ppo.export_policy(trainer.state_dict(), out_dir, summary)
+  return trainer
+
+
+# --- CLI ------------------------------------------------------------------
+
+def field_docs(cls) -> dict[str, str]:
+  """The docstring under each dataclass field (CleanRL's Args style)."""
+  tree = ast.parse(inspect.getsource(cls))
+  body = tree.body[0].body
+  docs = {}
+  for node, following in zip(body, body[1:]):
+    if (isinstance(node, ast.AnnAssign) and isinstance(following, ast.Expr)
+        and isinstance(following.value, ast.Constant)):
+      docs[node.target.id] = following.value.value
+  return docs
+
+
+def _parse_bool(text: str) -> bool:
+  if text.lower() in ('1', 'true', 'yes', 'on'):
+    return True
+  if text.lower() in ('0', 'false', 'no', 'off'):
+    return False
+  raise argparse.ArgumentTypeError(f'expected true/false, got {text!r}')
+
+
+def _parse_optional_float(text: str) -> float | None:
+  return None if text.lower() == 'none' else float(text)
+
+
+def _parse_ints(text: str) -> tuple[int, ...]:
+  return tuple(int(v) for v in text.split(','))
+
+
+def _parse_floats(text: str) -> tuple[float, ...]:
+  return tuple(float(v) for v in text.split(','))
+
+
+_PARSERS = {'int': int, 'float': float, 'bool': _parse_bool,
+            'float | None': _parse_optional_float,
+            'tuple[int, ...]': _parse_ints,
+            'tuple[float, ...]': _parse_floats}
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+  """One flag per PPOConfig field (`--learning-rate`), default = unset."""
+  docs = field_docs(ppo.PPOConfig)
+  for f in dataclasses.fields(ppo.PPOConfig):
+    parser.add_argument('--' + f.name.replace('_', '-'), dest=f.name,
+                        type=_PARSERS[f.type], default=None,
+                        help=f'{docs.get(f.name, "")} (default: {f.default})')
+
+
+def config_from_args(args: argparse.Namespace):
+  """(PPOConfig, the explicitly set fields) from parsed flags."""
+  overrides = {f.name: getattr(args, f.name)
+               for f in dataclasses.fields(ppo.PPOConfig)
+               if getattr(args, f.name, None) is not None}
+  return ppo.PPOConfig(**overrides), overrides
+
+
+def _train_command(args: argparse.Namespace) -> int:
+  config, overrides = config_from_args(args)
+  command = 'snake-suite ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+  trainer = run(config, args.out, overrides, progress=not args.quiet,
+                command=command)
+  summary = log_summary(trainer.log)
+  print(json.dumps(summary, indent=2))
+  return 0
+
+
+def add_subparser(subparsers) -> None:
+  parser = subparsers.add_parser(
+      'train', help='train the PPO gait controller (resumable)',
+      description='Train PPO on snake/track_velocity with the paper\'s '
+                  'schedule. Rerun with the same --out to resume.')
+  parser.add_argument('--out', required=True, help='run folder')
+  parser.add_argument('--quiet', action='store_true', help='no progress bar')
+  add_config_arguments(parser)
+  parser.set_defaults(func=_train_command)
+
+
+def main(argv: list[str] | None = None) -> int:
+  """`python -m snake_suite.agents.ppo_train --out DIR ...` (= `train`)."""
+  parser = argparse.ArgumentParser(prog='snake_suite.agents.ppo_train')
+  subparsers = parser.add_subparsers(dest='command', required=True)
+  add_subparser(subparsers)
+  args = parser.parse_args(['train'] + list(sys.argv[1:] if argv is None
+                                            else argv))
+  return args.func(args)
+
+
+if __name__ == '__main__':
+  sys.exit(main())

@@ -1,0 +1,112 @@
+"""A thin Gymnasium view of the snake tasks (optional: `pip install snake-suite[gym]`).
+
+    from snake_suite import gym_env
+    env = gym_env.SnakeGymEnv(task_kwargs={'target_velocity': 0.15})
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+Observations are the paper's 26 values (`snake.flatten_observation`), as
+float32 in an unbounded Box; actions are the 8 servo targets in a
+[-1.5, 1.5] Box. dm_env's time-limit end (LAST with discount 1) becomes
+`truncated=True, terminated=False`, so Gymnasium libraries bootstrap it as
+they should; LAST with discount 0 would be `terminated=True`. `info` holds
+the step's `velocity` (m/s), `power` (W) and `target_velocity` (m/s).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+try:
+  import gymnasium as gym
+  from gymnasium import spaces
+except ImportError as e:  # pragma: no cover - depends on the installation
+  raise ImportError(
+      'snake_suite.gym_env needs gymnasium; install it with '
+      '`pip install snake-suite[gym]` (or `pip install gymnasium`).') from e
+
+from snake_suite import snake, suite
+
+
+class SnakeGymEnv(gym.Env):
+  """Gymnasium adapter of `suite.load(domain_name, task_name, ...)`.
+
+  Args:
+    domain_name: Suite domain.
+    task_name: Suite task.
+    task_kwargs: Task keyword arguments (without 'random': `reset(seed=)`
+      seeds the environment).
+    target_schedule: Optional `episode_index -> target velocity` applied at
+      each reset (e.g. `rollout_workers.TargetSchedule`), overriding the
+      task's own per-episode choice.
+  """
+
+  metadata = {'render_modes': []}
+
+  def __init__(self, domain_name: str = 'snake',
+               task_name: str = 'track_velocity',
+               task_kwargs: dict[str, Any] | None = None,
+               target_schedule: Callable[[int], float] | None = None):
+    self._domain_name, self._task_name = domain_name, task_name
+    self._task_kwargs = dict(task_kwargs or {})
+    if 'random' in self._task_kwargs:
+      raise ValueError("pass the seed to reset(seed=...), not task_kwargs"
+                       "['random'].")
+    self._target_schedule = target_schedule
+    self._episode = 0
+    self._env = self._make(seed=None)
+    spec = self._env.action_spec()
+    bound = lambda x: np.broadcast_to(x, spec.shape).astype(np.float32)
+    self.action_space = spaces.Box(low=bound(spec.minimum),
+                                   high=bound(spec.maximum), dtype=np.float32)
+    size = sum(int(np.prod(self._env.observation_spec()[k].shape))
+               for k in snake.OBSERVATION_KEYS)
+    self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,),
+                                        dtype=np.float32)
+
+  def _make(self, seed):
+    return suite.load(self._domain_name, self._task_name,
+                      task_kwargs={**self._task_kwargs, 'random': seed})
+
+  @property
+  def dm_env(self):
+    """The wrapped dm_env environment."""
+    return self._env
+
+  def _flat(self, timestep) -> np.ndarray:
+    return snake.flatten_observation(timestep.observation).astype(np.float32)
+
+  def reset(self, *, seed: int | None = None,
+            options: dict[str, Any] | None = None):
+    super().reset(seed=seed)
+    if seed is not None:
+      # A seeded reset starts over: fresh random state and schedule position.
+      self._env.close()
+      self._env = self._make(seed)
+      self._episode = 0
+    timestep = self._env.reset()
+    target = (options or {}).get('target_velocity')
+    if target is None and self._target_schedule is not None:
+      target = self._target_schedule(self._episode)
+    if target is not None:
+      self._env.task.set_target_velocity(target)
+      timestep.observation['target_velocity'] = np.array([target])
+    self._episode += 1
+    return self._flat(timestep), {
+        'target_velocity': self._env.task.target_velocity}
+
+  def step(self, action):
+    target = self._env.task.target_velocity
+    timestep = self._env.step(np.asarray(action, dtype=np.float64))
+    last = timestep.last()
+    terminated = bool(last and timestep.discount == 0.0)
+    truncated = bool(last and not terminated)
+    info = {'velocity': self._env.task.last_velocity,
+            'power': self._env.task.last_power, 'target_velocity': target}
+    return (self._flat(timestep), float(timestep.reward), terminated,
+            truncated, info)
+
+  def close(self):
+    self._env.close()

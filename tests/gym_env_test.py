@@ -1,0 +1,62 @@
+"""Tests of the Gymnasium adapter (skipped without gymnasium)."""
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip(
+    'gymnasium', reason='gymnasium is an optional extra: pip install '
+    'snake-suite[gym]')
+
+from snake_suite import gym_env  # pylint: disable=g-import-not-at-top
+from snake_suite.agents import rollout_workers  # pylint: disable=g-import-not-at-top
+from gymnasium.utils import env_checker  # pylint: disable=g-import-not-at-top
+
+
+def test_check_env_passes():
+  env = gym_env.SnakeGymEnv(task_kwargs={'episode_steps': 20})
+  env_checker.check_env(env, skip_render_check=True)
+
+
+def test_spaces_match_the_dm_env_specs():
+  env = gym_env.SnakeGymEnv()
+  assert env.observation_space.shape == (26,)
+  assert env.action_space.shape == (8,)
+  np.testing.assert_allclose(env.action_space.low, -1.5)
+  np.testing.assert_allclose(env.action_space.high, 1.5)
+
+
+def test_time_limit_is_a_truncation_not_a_termination():
+  env = gym_env.SnakeGymEnv(task_kwargs={'episode_steps': 3,
+                                         'target_velocity': 0.2})
+  obs, info = env.reset(seed=0)
+  assert obs.dtype == np.float32 and info['target_velocity'] == 0.2
+  flags = [env.step(np.zeros(8))[2:4] for _ in range(3)]
+  assert flags == [(False, False), (False, False), (False, True)]
+
+
+def test_target_schedule_and_reset_options_set_the_target():
+  schedule = rollout_workers.TargetSchedule((0.05, 0.25), warmup_episodes=1,
+                                            warmup_velocity=0.1)
+  env = gym_env.SnakeGymEnv(target_schedule=schedule)
+  targets = [env.reset()[0][-1] for _ in range(3)]
+  np.testing.assert_allclose(targets, [0.1, 0.25, 0.05], rtol=1e-6)
+  obs, _ = env.reset(options={'target_velocity': 0.15})
+  np.testing.assert_allclose(obs[-1], 0.15, rtol=1e-6)
+  *_, info = env.step(np.zeros(8))
+  assert info['target_velocity'] == 0.15
+  assert np.isfinite(info['velocity']) and info['power'] >= 0
+
+
+def test_same_seed_same_trajectory():
+  def rollout(seed):
+    env = gym_env.SnakeGymEnv(task_kwargs={'schedule_mode': 'random'})
+    env.action_space.seed(seed)
+    obs = [env.reset(seed=seed)[0]]
+    obs += [env.step(env.action_space.sample())[0] for _ in range(5)]
+    return np.array(obs)
+  np.testing.assert_array_equal(rollout(1), rollout(1))
+
+
+def test_random_key_in_task_kwargs_is_refused():
+  with pytest.raises(ValueError, match='reset'):
+    gym_env.SnakeGymEnv(task_kwargs={'random': 3})
