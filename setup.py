@@ -29,7 +29,7 @@ setup(
         'mujoco>=3.2',
         'numpy>=1.26',
         'torch>=2.2',
-        'rerun-sdk>=0.20',
+        'rerun-sdk>=0.41',
         'matplotlib>=3.8',
         'tqdm>=4.66',
         'optuna>=4.0',
@@ -37,9 +37,12 @@ setup(
         'pandas>=2.0',
     ],
     extras_require={
-        'test': ['pytest>=8'],
-        'ray': ['ray[default]>=2.9'],
+        'test': ['pytest>=8', 'gymnasium>=1.0', 'imageio>=2.30',
+                 'imageio-ffmpeg>=0.5', 'ray>=2.9'],
+        'ray': ['ray>=2.9'],
         'gym': ['gymnasium>=1.0'],
+        'video': ['imageio>=2.30', 'imageio-ffmpeg>=0.5'],
+        'bench': ['stable-baselines3>=2.3', 'gymnasium>=1.0'],
     },
     entry_points={'console_scripts': ['snake-suite=snake_suite.cli:main']},
 )

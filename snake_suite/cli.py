@@ -16,6 +16,15 @@ _COMMAND_MODULES = (
     'snake_suite.demo',
     'snake_suite.bench',
     'snake_suite.model_check',
+    'snake_suite.reproduce',
+    'snake_suite.batched',
+    'snake_suite.agents.search',
+    'snake_suite.agents.bayesopt',
+    'snake_suite.figures',
+    'snake_suite.replay',
+    'snake_suite.agents.ppo_train',
+    'snake_suite.ppo_eval',
+    'snake_suite.ppo_bench',
 )
 
 

@@ -1,0 +1,437 @@
+"""`snake-suite reproduce`: the paper's comparison, figures and headline.
+
+Quick path (the default): the shipped PPO policy and the shipped baseline
+tables, but every figure rests on fresh simulation. It evaluates the policy
+at the paper's target velocities, re-evaluates the most efficient
+gait-equation sets (the lower envelope of the shipped grid and BO tables)
+with the batched engine, and writes a report folder:
+
+  figure3/4/5.png|svg   the paper's Figures 3, 4 and 5;
+  comparison.csv        per target: PPO velocity and power, the best
+                        gait-equation power at the same velocity, saving,
+                        P / P_floor;
+  ppo_results.csv, envelope_results.csv   the fresh result rows;
+  report.md             the figures, the table and the headline;
+  episodes.rrd          Rerun recording of both controllers at 0.05 and
+                        0.25 m/s.
+
+Full path (`--full`): grid search, BO, PPO training and evaluation from
+scratch with the paper's budgets (or `--budget small`, a smoke test of
+minutes), each stage resumable in its own sub-folder; then the same report
+from the fresh artefacts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import pathlib
+import platform
+import time
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+import tqdm
+
+from snake_suite import evaluation, figures
+
+PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
+HEADLINE_VELOCITY = 0.15  # m/s
+RECORD_VELOCITIES = (0.05, 0.25)  # m/s, the paper's Figure 2 speeds.
+DEFAULT_OUT = 'snake_report'
+COMPARISON_CSV = 'comparison.csv'
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+  """How much of each stage to run; `PAPER` is the paper's protocol."""
+
+  grid_values: Mapping[str, Sequence[float]] | None  # None: Table 1.
+  bo_omegas: Sequence[float] | None  # None: the 12 Table-1 omegas.
+  bo_startup: int
+  bo_guided: int
+  ppo_timesteps: int
+  ppo_overrides: Mapping[str, Any]
+  targets: Sequence[float] | None  # None: the paper's evaluation speeds.
+  steps: int
+  skip: int
+  record_steps: int | None  # None: a whole episode.
+
+
+PAPER = Budget(grid_values=None, bo_omegas=None, bo_startup=10,
+               bo_guided=100, ppo_timesteps=3_000_000, ppo_overrides={},
+               targets=None, steps=evaluation.EPISODE_STEPS,
+               skip=evaluation.SKIP_STEPS, record_steps=None)
+SMALL = Budget(
+    grid_values={'omega': (1.0, 2.0), 'y': (0.2,),
+                 'amplitude_deg': (60.0, 120.0), 'lambda_deg': (60.0,)},
+    bo_omegas=(1.0,), bo_startup=3, bo_guided=2, ppo_timesteps=512,
+    ppo_overrides={'num_workers': 0, 'envs_per_worker': 2, 'num_steps': 128,
+                   'episode_steps': 60, 'warmup_episodes': 1},
+    targets=(0.05, 0.15, 0.25), steps=60, skip=10, record_steps=20)
+BUDGETS = {'paper': PAPER, 'small': SMALL}
+
+
+@dataclasses.dataclass
+class Artefacts:
+  """What the report is built from."""
+
+  policy: Callable
+  policy_name: str
+  grid: pd.DataFrame
+  bayesopt: pd.DataFrame | None
+  provenance: dict
+
+
+# --- Inputs ------------------------------------------------------------------
+
+def shipped_artefacts() -> Artefacts:
+  """The package's trained policy and baseline tables."""
+  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
+  return Artefacts(
+      policy=ppo.load_pretrained(), policy_name='ppo:pretrained',
+      grid=baselines.load_baseline_table('grid'),
+      bayesopt=baselines.load_baseline_table('bayesopt'),
+      provenance={'source': 'shipped', **baselines.baseline_metadata()})
+
+
+def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
+                      progress: bool = True) -> Artefacts:
+  """Runs grid search, BO and PPO training into `work` (each resumable)."""
+  from snake_suite.agents import bayesopt, gait, ppo, ppo_train, search  # pylint: disable=g-import-not-at-top
+  protocol = dict(steps=budget.steps, skip=budget.skip, seed=seed)
+  stages = tqdm.tqdm(total=3, desc='reproduce --full', unit='stage',
+                     disable=not progress, position=0)
+  stages.set_postfix_str('grid search')
+  grid = search.grid_search(
+      str(work / 'grid'), values=budget.grid_values or gait.TABLE1_VALUES,
+      progress=progress, **protocol)
+  stages.update()
+  stages.set_postfix_str('Bayesian optimisation')
+  bo = bayesopt.bayesopt(
+      str(work / 'bayesopt'),
+      omegas=budget.bo_omegas or gait.TABLE1_VALUES['omega'],
+      n_startup=budget.bo_startup, n_guided=budget.bo_guided,
+      progress=progress, **protocol)
+  stages.update()
+  stages.set_postfix_str('PPO training')
+  config = ppo.PPOConfig(total_timesteps=budget.ppo_timesteps,
+                         **budget.ppo_overrides)
+  ppo_train.run(config, work / 'ppo', progress=progress)
+  stages.update()
+  stages.close()
+  return Artefacts(
+      policy=ppo.load_policy(work / 'ppo' / ppo_train.CHECKPOINT),
+      policy_name=f'ppo:{work / "ppo"}', grid=grid, bayesopt=bo,
+      provenance={'source': f'computed in {work}',
+                  'budget': _jsonable(dataclasses.asdict(budget))})
+
+
+def estimate_seconds(budget: Budget, env_steps_per_s: float,
+                     rollout_steps_per_s: float, ppo_steps_per_s: float
+                     ) -> dict[str, float]:
+  """Seconds per stage from measured throughputs, before anything runs."""
+  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  values = budget.grid_values or gait.TABLE1_VALUES
+  n_grid = int(np.prod([len(v) for v in values.values()]))
+  n_bo = len(budget.bo_omegas or gait.TABLE1_VALUES['omega']) * (
+      budget.bo_startup + budget.bo_guided)
+  n_targets = len(_targets(budget))
+  return {
+      'grid search': n_grid * budget.steps / rollout_steps_per_s,
+      'Bayesian optimisation': n_bo * budget.steps / rollout_steps_per_s,
+      'PPO training': budget.ppo_timesteps / ppo_steps_per_s,
+      'evaluation': n_targets * budget.steps / env_steps_per_s,
+  }
+
+
+# --- The report --------------------------------------------------------------
+
+def _targets(budget: Budget) -> tuple[float, ...]:
+  from snake_suite import ppo_eval  # pylint: disable=g-import-not-at-top
+  return tuple(budget.targets or ppo_eval.TARGET_VELOCITIES)
+
+
+def evaluate_ppo(policy, name: str, budget: Budget, seed: int = 0,
+                 progress: bool = True) -> pd.DataFrame:
+  """The shared protocol at every target velocity."""
+  rows = []
+  for target in tqdm.tqdm(_targets(budget), desc='PPO evaluation',
+                          unit='target', disable=not progress):
+    result = evaluation.evaluate(policy, target_velocity=float(target),
+                                 steps=budget.steps, skip=budget.skip,
+                                 seed=seed)
+    rows.append(result.as_row(controller=name))
+  return evaluation.results_table(rows)
+
+
+def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
+                   budget: Budget, seed: int = 0
+                   ) -> tuple[pd.DataFrame, float]:
+  """Re-simulates the most efficient gait sets; returns them and the drift.
+
+  Returns:
+    The lower envelope of the re-evaluated sets, and the largest relative
+    change of velocity or power against the tables (0 when the tables came
+    from this model and protocol).
+  """
+  from snake_suite import batched  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  tables = [t for t in (grid, bayesopt) if t is not None]
+  shipped = figures.lower_envelope(pd.concat(tables, ignore_index=True))
+  params = shipped[[gait.PARAMETER_COLUMNS[p] for p in gait.PARAMETERS]]
+  with batched.BatchedEngine(steps=budget.steps, skip=budget.skip,
+                             seed=seed) as engine:
+    fresh = engine.evaluate(params.reset_index(drop=True))
+  drift = 0.0
+  for column in ('velocity_mps', 'power_w'):
+    old = shipped[column].to_numpy(dtype=float)
+    new = fresh[column].to_numpy(dtype=float)
+    drift = max(drift, float(np.nanmax(np.abs(new - old) /
+                                       np.maximum(np.abs(old), 1e-12))))
+  return figures.lower_envelope(fresh, bins=_edges(shipped)), drift
+
+
+def _edges(envelope: pd.DataFrame) -> np.ndarray:
+  """The velocity bin edges an envelope was built on."""
+  return np.union1d(envelope['velocity_bin_lo_mps'],
+                    envelope['velocity_bin_hi_mps'])
+
+
+def comparison_table(ppo_rows: pd.DataFrame, envelope: pd.DataFrame
+                     ) -> pd.DataFrame:
+  """Per target: PPO against the best gait-equation power at its speed."""
+  table = pd.DataFrame({
+      'target_velocity_mps': ppo_rows['target_velocity_mps'],
+      'ppo_velocity_mps': ppo_rows['velocity_mps'],
+      'ppo_velocity_error_mps': (ppo_rows['velocity_mps'] -
+                                 ppo_rows['target_velocity_mps']).abs(),
+      'ppo_power_w': ppo_rows['power_w'],
+      'gait_power_w': figures.envelope_power_at(
+          ppo_rows['velocity_mps'].to_numpy(dtype=float), envelope),
+      'ppo_p_over_floor': ppo_rows['p_over_floor'],
+  })
+  table['saving_pct'] = 100.0 * (1.0 - table['ppo_power_w'] /
+                                 table['gait_power_w'])
+  return table.reset_index(drop=True)
+
+
+def headline(comparison: pd.DataFrame) -> dict:
+  """The saving at the target nearest 0.15 m/s, against the paper's."""
+  row = comparison.loc[(comparison['target_velocity_mps'] -
+                        HEADLINE_VELOCITY).abs().idxmin()]
+  finite = comparison['saving_pct'].dropna()
+  return {
+      'target_velocity_mps': float(row['target_velocity_mps']),
+      'ppo_velocity_mps': float(row['ppo_velocity_mps']),
+      'ppo_power_w': float(row['ppo_power_w']),
+      'gait_power_w': float(row['gait_power_w']),
+      'saving_pct': float(row['saving_pct']),
+      'paper_saving_pct': [100 * s for s in PAPER_SAVING],
+      'targets_compared': int(len(finite)),
+      'targets_where_ppo_saves': int((finite > 0).sum()),
+      'max_velocity_error_mps': float(
+          comparison['ppo_velocity_error_mps'].max()),
+  }
+
+
+def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
+                path: pathlib.Path, seed: int = 0) -> list[str]:
+  """Records PPO and the best gait at 0.05 and 0.25 m/s into one .rrd."""
+  from snake_suite import recording, replay  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  episodes = {}
+  for v in RECORD_VELOCITIES:
+    gait_row = envelope.loc[(envelope['velocity_mps'] - v).abs().idxmin()]
+    params = {p: float(gait_row[gait.PARAMETER_COLUMNS[p]])
+              for p in gait.PARAMETERS}
+    ppo_controller = replay.Controller(
+        name='ppo', make=lambda: artefacts.policy,
+        metadata={'controller': artefacts.policy_name})
+    for name, controller in ((f'ppo_{v:g}', ppo_controller),
+                             (f'gait_{v:g}', replay.gait_controller(params))):
+      _, episodes[name] = replay.record(controller, v, seed,
+                                        budget.record_steps)
+  recording.save_rrd(path, episodes)
+  return list(episodes)
+
+
+def format_comparison(comparison: pd.DataFrame) -> str:
+  """The comparison as a Markdown table."""
+  lines = ['| v_t (m/s) | PPO v (m/s) | PPO P (W) | best gait P (W) | saving '
+           '| PPO P / P_floor |', '|---|---|---|---|---|---|']
+  for _, r in comparison.iterrows():
+    saving = ('n/a' if not np.isfinite(r['saving_pct'])
+              else f'{r["saving_pct"]:.0f} %')
+    gait_p = ('n/a' if not np.isfinite(r['gait_power_w'])
+              else f'{r["gait_power_w"]:.3f}')
+    lines.append(f'| {r["target_velocity_mps"]:.3f} | '
+                 f'{r["ppo_velocity_mps"]:.3f} | {r["ppo_power_w"]:.3f} | '
+                 f'{gait_p} | {saving} | {r["ppo_p_over_floor"]:.1f} |')
+  return '\n'.join(lines)
+
+
+def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
+                 seed: int = 0, record: bool = True,
+                 progress: bool = True) -> dict:
+  """Evaluates, draws and writes the report folder; returns the headline."""
+  from snake_suite import ppo_figures  # pylint: disable=g-import-not-at-top
+  out.mkdir(parents=True, exist_ok=True)
+  started = time.perf_counter()
+  ppo_rows = evaluate_ppo(artefacts.policy, artefacts.policy_name, budget,
+                          seed, progress)
+  envelope, drift = fresh_envelope(artefacts.grid, artefacts.bayesopt,
+                                   budget, seed)
+  evaluation.write_table(ppo_rows, out / 'ppo_results.csv')
+  evaluation.write_table(envelope, out / 'envelope_results.csv')
+  comparison = comparison_table(ppo_rows, envelope)
+  comparison.to_csv(out / COMPARISON_CSV, index=False)
+
+  figures.save_figure(figures.figure4(artefacts.grid, artefacts.bayesopt),
+                      str(out / 'figure4'))
+  figures.save_figure(ppo_figures.figure3(ppo_rows, artefacts.grid,
+                                          artefacts.bayesopt),
+                      str(out / 'figure3'))
+  ppo_row = ppo_rows.loc[(ppo_rows['target_velocity_mps'] -
+                          ppo_figures.FIGURE5_VELOCITY).abs().idxmin()]
+  gait_row = ppo_figures.most_efficient_at(
+      pd.concat([artefacts.grid, envelope], ignore_index=True),
+      ppo_row['velocity_mps'])
+  figures.save_figure(ppo_figures.figure5(ppo_row, gait_row),
+                      str(out / 'figure5'))
+  recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
+                          seed) if record else [])
+
+  summary = headline(comparison)
+  summary.update(
+      envelope_drift=drift, recorded=recorded,
+      wall_time_s=time.perf_counter() - started,
+      date=datetime.date.today().isoformat(),
+      machine=f'{platform.machine()}, {platform.processor() or "cpu"}, '
+              f'{_cpu_count()} cores, Python {platform.python_version()}',
+      steps=budget.steps, skip=budget.skip, seed=seed,
+      provenance=artefacts.provenance)
+  (out / 'summary.json').write_text(json.dumps(_jsonable(summary), indent=2)
+                                    + '\n')
+  (out / 'report.md').write_text(_markdown(summary, comparison))
+  return summary
+
+
+def _cpu_count() -> int:
+  import os  # pylint: disable=g-import-not-at-top
+  return len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') \
+      else os.cpu_count() or 1
+
+
+def _markdown(summary: dict, comparison: pd.DataFrame) -> str:
+  low, high = summary['paper_saving_pct']
+  return f"""# snake_suite: reproduction of Bing et al. (IJCAI 2019)
+
+Measured on {summary['date']} ({summary['machine']}); protocol: episodes of
+{summary['steps']} steps, the first {summary['skip']} discarded, seed
+{summary['seed']}. Baselines: {summary['provenance'].get('source')}; their
+most efficient sets were re-simulated for this report (largest change
+against the tables: {summary['envelope_drift']:.2e} relative).
+
+## Headline
+
+At v_t = {summary['target_velocity_mps']:.3f} m/s the PPO policy runs at
+{summary['ppo_velocity_mps']:.3f} m/s with {summary['ppo_power_w']:.3f} W;
+the most efficient gait-equation set at that speed needs
+{summary['gait_power_w']:.3f} W: a saving of **{summary['saving_pct']:.0f} %**
+(the paper: {low:.0f}–{high:.0f} %). PPO uses less power than the best gait
+at {summary['targets_where_ppo_saves']} of {summary['targets_compared']}
+compared targets; its largest tracking error is
+{summary['max_velocity_error_mps']:.4f} m/s.
+
+## Figure 3: power against velocity
+
+![Figure 3](figure3.png)
+
+## Figure 4: the gait-equation baselines
+
+![Figure 4](figure4.png)
+
+## Figure 5: power profile at 0.25 m/s
+
+![Figure 5](figure5.png)
+
+## Comparison
+
+{format_comparison(comparison)}
+
+Episodes of both controllers at 0.05 and 0.25 m/s: `rerun episodes.rrd`.
+"""
+
+
+def _jsonable(value):
+  if isinstance(value, Mapping):
+    return {str(k): _jsonable(v) for k, v in value.items()}
+  if isinstance(value, (list, tuple)):
+    return [_jsonable(v) for v in value]
+  if isinstance(value, (float, np.floating)):
+    return float(value) if np.isfinite(value) else None  # JSON has no NaN.
+  if isinstance(value, np.integer):
+    return value.item()
+  if isinstance(value, pathlib.Path):
+    return str(value)
+  return value
+
+
+# --- CLI ---------------------------------------------------------------------
+
+def add_subparser(subparsers) -> None:
+  parser = subparsers.add_parser(
+      'reproduce', help="Reproduce the paper's comparison and figures "
+      '(default: shipped policy and baselines, a few minutes).')
+  parser.add_argument('--out', default=DEFAULT_OUT,
+                      help=f'report folder (default ./{DEFAULT_OUT}/)')
+  parser.add_argument('--full', action='store_true',
+                      help='recompute grid search, BO and PPO training first')
+  parser.add_argument('--budget', choices=sorted(BUDGETS), default='paper',
+                      help="'small' runs every stage with tiny budgets")
+  parser.add_argument('--work', default=None,
+                      help='folder of the --full stages (default OUT/work)')
+  parser.add_argument('--seed', type=int, default=0)
+  parser.add_argument('--no-record', action='store_true',
+                      help='skip the Rerun recording')
+  parser.add_argument('--quiet', action='store_true', help='no progress bars')
+  parser.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+  budget = BUDGETS[args.budget]
+  out = pathlib.Path(args.out)
+  progress = not args.quiet
+  if args.full:
+    work = pathlib.Path(args.work) if args.work else out / 'work'
+    print(_estimate_text(budget))
+    artefacts = compute_artefacts(work, budget, args.seed, progress)
+  else:
+    artefacts = shipped_artefacts()
+  summary = write_report(out, artefacts, budget, args.seed,
+                         not args.no_record, progress)
+  comparison = pd.read_csv(out / COMPARISON_CSV)
+  print(format_comparison(comparison))
+  low, high = summary['paper_saving_pct']
+  print(f"\nSaving at {summary['target_velocity_mps']:.3f} m/s: "
+        f"{summary['saving_pct']:.0f} % (paper: {low:.0f}-{high:.0f} %). "
+        f'Report: {out / "report.md"}')
+  return 0
+
+
+def _estimate_text(budget: Budget) -> str:
+  """Measures throughputs briefly and extrapolates every stage."""
+  from snake_suite import bench  # pylint: disable=g-import-not-at-top
+  env_rate = bench.bench_env(steps=100, rounds=1).env_steps_per_s
+  # Two rollout threads run about 2x one environment's raw physics; PPO
+  # collects with the environment plus policy work (README, "Speed").
+  estimate = estimate_seconds(budget, env_rate, 2.0 * env_rate,
+                              0.5 * env_rate)
+  parts = ', '.join(f'{k} ~{v / 60:.1f} min' for k, v in estimate.items())
+  return (f'Estimated time: {sum(estimate.values()) / 60:.0f} min ({parts}); '
+          'every stage resumes where it stopped.')

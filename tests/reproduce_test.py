@@ -1,0 +1,55 @@
+"""`snake-suite reproduce`: the comparison's arithmetic and a small full run."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from snake_suite import cli, recording, reproduce
+
+
+def test_comparison_interpolates_the_envelope_at_the_ppo_speed():
+  ppo = pd.DataFrame({'target_velocity_mps': [0.15, 0.30],
+                      'velocity_mps': [0.14, 0.31], 'power_w': [1.0, 1.0],
+                      'p_over_floor': [3.0, 2.0]})
+  envelope = pd.DataFrame({'velocity_mps': [0.10, 0.20],
+                           'power_w': [2.0, 4.0]})
+  table = reproduce.comparison_table(ppo, envelope)
+  assert table['gait_power_w'][0] == pytest.approx(2.8)  # 2 + 0.4 * (4 - 2)
+  assert table['saving_pct'][0] == pytest.approx(100 * (1 - 1 / 2.8))
+  assert table['ppo_velocity_error_mps'][0] == pytest.approx(0.01)
+  assert np.isnan(table['gait_power_w'][1])  # No extrapolation past 0.2.
+  summary = reproduce.headline(table)
+  assert summary['target_velocity_mps'] == 0.15
+  assert summary['targets_compared'] == 1
+  assert summary['targets_where_ppo_saves'] == 1
+
+
+def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys):
+  out = tmp_path / 'report'
+  argv = ['reproduce', '--full', '--budget', 'small', '--out', str(out),
+          '--quiet']
+  assert cli.main(argv) == 0
+  printed = capsys.readouterr().out
+  assert 'Estimated time' in printed and 'report.md' in printed
+  for name in ('report.md', 'comparison.csv', 'summary.json',
+               'ppo_results.csv', 'envelope_results.csv', 'episodes.rrd'):
+    assert (out / name).is_file(), name
+  for stem in ('figure3', 'figure4', 'figure5'):
+    for suffix in ('.png', '.svg'):
+      assert (out / (stem + suffix)).stat().st_size > 0
+  comparison = pd.read_csv(out / 'comparison.csv')
+  assert list(comparison['target_velocity_mps']) == list(
+      reproduce.SMALL.targets)
+  summary = json.loads((out / 'summary.json').read_text())
+  assert summary['envelope_drift'] < 1e-9  # Re-simulation matches the table.
+  assert summary['recorded'] == ['ppo_0.05', 'gait_0.05', 'ppo_0.25',
+                                 'gait_0.25']
+  contents = recording.read_rrd(out / 'episodes.rrd')
+  assert len(contents.steps('summary/ppo_0.05/reward')) == (
+      reproduce.SMALL.record_steps)
+  # A second run finds every stage finished and rebuilds the same report.
+  assert cli.main(argv) == 0
+  pd.testing.assert_frame_equal(pd.read_csv(out / 'comparison.csv'),
+                                comparison)
