@@ -309,8 +309,7 @@ class SnakeObservables(composer.Observables):
   def head_velocity(self):
     """v_1, m/s: the head module's speed along its own axis."""
     sensor = self._entity.mjcf_model.sensor.velocimeter[0]
-    return observable.Generic(
-        lambda physics: physics.bind(sensor).sensordata[:1].copy())
+    return observable.MJCFFeature('sensordata', sensor, index=[0])
 
   @property
   def proprioception(self):

@@ -23,6 +23,7 @@ import dm_env
 import mujoco
 import numpy as np
 from dm_control import composer
+from dm_control.composer import observation as composer_observation
 from dm_control.composer.observation import observable
 from dm_control.rl import control
 from dm_control.utils import containers
@@ -268,7 +269,7 @@ class TrackVelocity(composer.Task):
       raise ValueError(
           f'action has non-finite entries at indices {np.flatnonzero(bad)}: '
           f'{action[bad]}; the environment state is unchanged.')
-    action = np.clip(action, -ACTION_LIMIT, ACTION_LIMIT)
+    action = np.minimum(np.maximum(action, -ACTION_LIMIT), ACTION_LIMIT)
     data = physics.data
     self._start_com = data.sensordata[self._com_adr].copy()
     self._heading = self._heading_of(data)
@@ -348,6 +349,21 @@ class SnakeEnvironment(composer.Environment):
   the overhead composer adds to raw MuJoCo (README, "Speed").
   """
 
+  def _make_observation_updater(self):
+    """An updater that counts control steps, not physics substeps.
+
+    Observations are read once per control step, after the substeps, so
+    the updater is told there is one "physics step" per control step and is
+    called once: the n - 1 intermediate calls composer makes would only
+    advance its counter. `update_interval`, `delay` and `buffer_size` of
+    the task's observables therefore count control steps.
+    """
+    pad_with_initial_value = (self._delayed_observation_padding ==
+                              composer.ObservationPadding.INITIAL_VALUE)
+    return composer_observation.Updater(
+        self._task.observables, 1, self._strip_singleton_obs_buffer_dim,
+        pad_with_initial_value)
+
   def step(self, action):
     if self._reset_next_step:
       self._reset_next_step = False
@@ -363,8 +379,6 @@ class SnakeEnvironment(composer.Environment):
           f'The simulation diverged ({e}); the episode is over, call '
           'reset(). Usual causes: a physics_timestep too large for the '
           'contact stiffness, or extreme snake parameters.') from e
-    for _ in range(self._n_sub_steps - 1):
-      self._observation_updater.update()
     self._hooks.after_step(physics, self._random_state)
     self._observation_updater.update()
     reward = self._task.get_reward(physics)
