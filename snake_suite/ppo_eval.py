@@ -26,6 +26,7 @@ from typing import Sequence
 
 import numpy as np
 import pandas as pd
+import tqdm
 
 from snake_suite import evaluation
 from snake_suite import figures
@@ -67,12 +68,15 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
 def evaluate_policy(policy, name: str,
                     targets: Sequence[float] = TARGET_VELOCITIES,
                     envelope: pd.DataFrame | None = None,
-                    seed: int = 0) -> pd.DataFrame:
+                    seed: int = 0, steps: int = evaluation.EPISODE_STEPS,
+                    skip: int = evaluation.SKIP_STEPS,
+                    progress: bool = False) -> pd.DataFrame:
   """The protocol at every target, as a result table with tracking columns."""
   rows = []
-  for target in targets:
+  for target in tqdm.tqdm(targets, desc='evaluation', unit='target',
+                          disable=not progress):
     result = evaluation.evaluate(policy, target_velocity=float(target),
-                                 seed=seed)
+                                 steps=steps, skip=skip, seed=seed)
     rows.append(result.as_row(controller=name))
   table = evaluation.results_table(rows)
   table['velocity_error_mps'] = (table['velocity_mps']

@@ -156,19 +156,6 @@ def _targets(budget: Budget) -> tuple[float, ...]:
   return tuple(budget.targets or ppo_eval.TARGET_VELOCITIES)
 
 
-def evaluate_ppo(policy, name: str, budget: Budget, seed: int = 0,
-                 progress: bool = True) -> pd.DataFrame:
-  """The shared protocol at every target velocity."""
-  rows = []
-  for target in tqdm.tqdm(_targets(budget), desc='PPO evaluation',
-                          unit='target', disable=not progress):
-    result = evaluation.evaluate(policy, target_velocity=float(target),
-                                 steps=budget.steps, skip=budget.skip,
-                                 seed=seed)
-    rows.append(result.as_row(controller=name))
-  return evaluation.results_table(rows)
-
-
 def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
                    budget: Budget, seed: int = 0
                    ) -> tuple[pd.DataFrame, float]:
@@ -282,8 +269,10 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   from snake_suite import ppo_figures  # pylint: disable=g-import-not-at-top
   out.mkdir(parents=True, exist_ok=True)
   started = time.perf_counter()
-  ppo_rows = evaluate_ppo(artefacts.policy, artefacts.policy_name, budget,
-                          seed, progress)
+  from snake_suite import ppo_eval  # pylint: disable=g-import-not-at-top
+  ppo_rows = ppo_eval.evaluate_policy(
+      artefacts.policy, artefacts.policy_name, _targets(budget), seed=seed,
+      steps=budget.steps, skip=budget.skip, progress=progress)
   envelope, drift = fresh_envelope(artefacts.grid, artefacts.bayesopt,
                                    budget, seed)
   evaluation.write_table(ppo_rows, out / 'ppo_results.csv')
