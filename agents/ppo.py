@@ -85,9 +85,10 @@ class PPOConfig:
   value_hidden: tuple[int, ...] = (200, 200)
   """Hidden ReLU layers of the separate value network."""
   init_log_std: float = -1.6
-  """Initial log std of the action noise (std 0.2 of the +-1.5 range). With
-  -0.5 (std 0.6) the noise itself jerked the servos (45 W) and a pilot had
-  not learned to cut power after 180 k steps; -1.6 learned in 100 k."""
+  """Initial log std of the action noise (std 0.2 of the +-1.5 range). In
+  200 k-step pilots, -0.5 (std 0.6) stayed at 21 W, the noise jerking the
+  servos, and its mean action did not move the snake; -1.6 was at 6.6 W
+  after 100 k steps."""
   norm_obs: bool = True
   """Running mean/std normalisation of observations."""
   norm_reward: bool = True

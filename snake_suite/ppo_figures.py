@@ -32,7 +32,7 @@ def figure3(ppo_rows: pd.DataFrame, grid: pd.DataFrame | None = None,
   Args:
     ppo_rows: The PPO evaluation table (one row per target velocity).
     grid: Grid-search table, or None to leave it out.
-    bayesopt: BO table, or None.
+    bayesopt: BO table (every evaluation), or None.
     bins: Velocity bins of the grid's lower envelope.
   """
   fig, ax = figures.new_figure()
@@ -49,7 +49,11 @@ def figure3(ppo_rows: pd.DataFrame, grid: pd.DataFrame | None = None,
     if len(shown):
       tops.append(float(shown[figures.POWER].max()))
   if bayesopt is not None:
-    figures.scatter_power_velocity(ax, bayesopt, **figures.BAYESOPT_STYLE)
+    # As in Figure 4: every BO evaluation faintly, each study's best large.
+    from snake_suite.agents import bayesopt as bo  # pylint: disable=g-import-not-at-top
+    figures.scatter_power_velocity(ax, bayesopt, **figures.BAYESOPT_ALL_STYLE)
+    figures.scatter_power_velocity(ax, bo.best_per_study(bayesopt),
+                                   **figures.BAYESOPT_STYLE)
   figures.scatter_power_velocity(ax, ppo_rows, **figures.PPO_STYLE)
   ax.set_ylim(0.0, 3.0 * max(tops) if tops else None)
   ax.set_xlim(0.0, v_max)

@@ -68,8 +68,11 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
                                                            tmp_path,
                                                            monkeypatch):
   grid = _table(np.linspace(0.02, 0.3, 30), np.linspace(0.5, 6.0, 30))
+  bayesopt = _table([0.1, 0.12, 0.25], [0.9, 1.1, 2.0], 'bayesopt')
+  bayesopt['study'] = ['omega_1', 'omega_1', 'omega_2']
+  bayesopt['objective_value'] = [9.0, 9.5, 8.0]
   monkeypatch.setattr(ppo_eval, 'baseline_tables',
-                      lambda *paths: (grid, None))
+                      lambda *paths: (grid, bayesopt))
   parser = argparse.ArgumentParser()
   ppo_eval.add_subparser(parser.add_subparsers())
   args = parser.parse_args(['evaluate', str(policy_path), '--out',
@@ -80,7 +83,7 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
   for name in ('figure3.png', 'figure3.svg', 'figure5.png', 'figure5.svg'):
     assert (tmp_path / name).stat().st_size > 0
   summary = json.loads((tmp_path / 'summary.json').read_text())
-  assert summary['baselines'] == ['grid']
+  assert summary['baselines'] == ['grid', 'bayesopt']
 
 
 def test_evaluate_unknown_policy_file_is_a_clear_error(tmp_path):
