@@ -18,7 +18,8 @@ import mujoco
 import numpy as np
 
 from snake_suite import suite
-from snake_suite.model_check import REFERENCE_GAIT, _gait_actions
+from snake_suite import snake as snake_task
+from snake_suite.model_check import REFERENCE_GAIT, gait_actions
 
 GOAL_RATIO = 0.85
 
@@ -41,12 +42,12 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
   env = suite.load('snake', 'track_velocity',
                    task_kwargs={'target_velocity': 0.15, 'random': 0,
                                 'episode_steps': steps + 1})
-  actions = _gait_actions(REFERENCE_GAIT, steps)
+  actions = gait_actions(REFERENCE_GAIT, steps)
   env.reset()
   physics = env.physics
   model = physics.model.ptr
   substeps = int(round(env.control_timestep() / model.opt.timestep))
-  ctrl = actions * env.task._ctrl_scale  # pylint: disable=protected-access
+  ctrl = actions * snake_task.ACTION_TO_ANGLE  # the servo task's mapping
   spec = mujoco.mjtState.mjSTATE_INTEGRATION
   initial = np.empty(mujoco.mj_stateSize(model, spec))
   mujoco.mj_getState(model, physics.data.ptr, initial, spec)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-import dm_env
 import mujoco
 import numpy as np
 
@@ -40,16 +39,10 @@ class MotionStats:
   max_lift: float  # m, largest module-centre rise above its rest height.
 
 
-def _gait_actions(params, steps: int) -> np.ndarray:
-  """Open-loop actions of a gait-equation policy, by asking the policy."""
-  from snake_suite.agents import GaitEquation  # pylint: disable=g-import-not-at-top
-  policy = GaitEquation(*params)
-  actions = []
-  for k in range(steps):
-    step_type = dm_env.StepType.FIRST if k == 0 else dm_env.StepType.MID
-    actions.append(np.asarray(policy(dm_env.TimeStep(step_type, None, None,
-                                                     None))))
-  return np.array(actions)
+def gait_actions(params, steps: int) -> np.ndarray:
+  """Open-loop actions of a gait-equation parameter set, (steps, 8)."""
+  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  return gait.control_sequence(*params, steps)
 
 
 def measure(actions: np.ndarray, physics_timestep: float = (
@@ -119,7 +112,7 @@ def run(steps: int = 600, n_gaits: int = 16, seed: int = 0,
   fine = dt / fine_factor
   rng = np.random.default_rng(seed)
   policies = {
-      'reference gait': _gait_actions(REFERENCE_GAIT, steps),
+      'reference gait': gait_actions(REFERENCE_GAIT, steps),
       'uniform random': rng.uniform(-1.5, 1.5, size=(steps, 8)),
       'bang-bang random': 1.5 * rng.choice([-1.0, 1.0], size=(steps, 8)),
   }
@@ -128,7 +121,7 @@ def run(steps: int = 600, n_gaits: int = 16, seed: int = 0,
     for timestep in (dt, fine):
       rows[(name, timestep)] = measure(actions, timestep)
   gaits = sample_table1_gaits(n_gaits, seed)
-  speed = {timestep: [measure(_gait_actions(g, steps // 2), timestep,
+  speed = {timestep: [measure(gait_actions(g, steps // 2), timestep,
                               skip=steps // 8).velocity for g in gaits]
            for timestep in (dt, fine)}
   return dict(rows=rows, rank_correlation=_rank_correlation(
