@@ -38,7 +38,7 @@ setup(
     ],
     extras_require={
         'test': ['pytest>=8', 'gymnasium>=1.0', 'imageio>=2.30',
-                 'imageio-ffmpeg>=0.5', 'ray>=2.9'],
+                 'imageio-ffmpeg>=0.5', 'ray>=2.9', 'stable-baselines3>=2.3'],
         'ray': ['ray>=2.9'],
         'gym': ['gymnasium>=1.0'],
         'video': ['imageio>=2.30', 'imageio-ffmpeg>=0.5'],

@@ -375,6 +375,10 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
   out_dir = pathlib.Path(out_dir)
   out_dir.mkdir(parents=True, exist_ok=True)
   checkpoint = out_dir / CHECKPOINT
+  # A run killed while writing a checkpoint leaves its temporary file; the
+  # checkpoint itself is whole (os.replace), so the leftover is garbage.
+  for stale in out_dir.glob(CHECKPOINT + '.*.tmp'):
+    stale.unlink()
   state = None
   if checkpoint.exists():
     state = ppo.load_checkpoint(checkpoint)
