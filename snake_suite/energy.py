@@ -14,8 +14,8 @@ import numpy as np
 GRAVITY = 9.81  # m/s^2
 # Maximum joint speed in the normalised power P_hat (the paper leaves it out):
 # the no-load speed of a typical hobby/Dynamixel-class servo, 60 rpm. With it,
-# gait-equation gaits at 0.1-0.4 m/s give P_hat of 0.02-0.09, the range the
-# paper's authors describe as realistic (README, "Model constants").
+# the Table-1 gaits give P_hat of 0.001-0.26 (median 0.05), about the range
+# the paper's authors describe as realistic (README, "Model constants").
 PHI_DOT_MAX = 2 * np.pi  # rad/s
 
 
