@@ -26,10 +26,11 @@ import numpy as np
 from snake_suite import evaluation
 from snake_suite import recording
 from snake_suite import video
+from snake_suite.agents import gait
 
 DEFAULT_TARGET_VELOCITY = 0.15  # m/s, the speed of the paper's comparison.
 VIDEO_GAP_PX = 8  # black columns between side-by-side clips (even width).
-GAIT_FIELDS = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
+GAIT_FIELDS = gait.PARAMETERS  # omega, y, amplitude_deg, lambda_deg
 
 
 class ControllerUnavailableError(RuntimeError):
