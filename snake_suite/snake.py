@@ -17,13 +17,13 @@ centre of mass cannot be faked that way. v_1 stays in the observation.
 from __future__ import annotations
 
 import collections
+import math
 from typing import Sequence
 
 import dm_env
 import mujoco
 import numpy as np
 from dm_control import composer
-from dm_control.composer import observation as composer_observation
 from dm_control.composer.observation import observable
 from dm_control.rl import control
 from dm_control.utils import containers
@@ -264,8 +264,8 @@ class TrackVelocity(composer.Task):
     if action.shape != (self._n_joints,):
       raise ValueError(f'action must have shape ({self._n_joints},), got '
                        f'{action.shape}.')
-    bad = ~np.isfinite(action)
-    if bad.any():
+    if not np.isfinite(action).all():
+      bad = ~np.isfinite(action)
       raise ValueError(
           f'action has non-finite entries at indices {np.flatnonzero(bad)}: '
           f'{action[bad]}; the environment state is unchanged.')
@@ -316,8 +316,9 @@ class TrackVelocity(composer.Task):
 
   def _heading_of(self, data) -> np.ndarray:
     """Horizontal unit vector from tail tip to head tip."""
-    chord = (data.site_xpos[self._head_id] - data.site_xpos[self._tail_id])[:2]
-    norm = np.hypot(*chord)
+    site_xpos = data.site_xpos
+    chord = site_xpos[self._head_id, :2] - site_xpos[self._tail_id, :2]
+    norm = math.hypot(chord[0], chord[1])
     return chord / norm if norm > 1e-9 else np.array([1.0, 0.0])
 
   def get_reward(self, physics):
@@ -349,21 +350,6 @@ class SnakeEnvironment(composer.Environment):
   the overhead composer adds to raw MuJoCo (README, "Speed").
   """
 
-  def _make_observation_updater(self):
-    """An updater that counts control steps, not physics substeps.
-
-    Observations are read once per control step, after the substeps, so
-    the updater is told there is one "physics step" per control step and is
-    called once: the n - 1 intermediate calls composer makes would only
-    advance its counter. `update_interval`, `delay` and `buffer_size` of
-    the task's observables therefore count control steps.
-    """
-    pad_with_initial_value = (self._delayed_observation_padding ==
-                              composer.ObservationPadding.INITIAL_VALUE)
-    return composer_observation.Updater(
-        self._task.observables, 1, self._strip_singleton_obs_buffer_dim,
-        pad_with_initial_value)
-
   def step(self, action):
     if self._reset_next_step:
       self._reset_next_step = False
@@ -379,6 +365,10 @@ class SnakeEnvironment(composer.Environment):
           f'The simulation diverged ({e}); the episode is over, call '
           'reset(). Usual causes: a physics_timestep too large for the '
           'contact stiffness, or extreme snake parameters.') from e
+    # The updater counts physics steps: its schedule needs one call per
+    # substep, though only the last one computes observations.
+    for _ in range(self._n_sub_steps - 1):
+      self._observation_updater.update()
     self._hooks.after_step(physics, self._random_state)
     self._observation_updater.update()
     reward = self._task.get_reward(physics)
