@@ -12,15 +12,19 @@ import argparse
 import numpy as np
 
 from snake_suite import energy, suite
-from snake_suite.model_check import REFERENCE_GAIT
+
+# The grid's most efficient gait near 0.15 m/s (README, Figure 4), so that
+# the demo's velocity reward against v_t = 0.15 m/s means something.
+DEMO_GAIT = (0.5, 0.4, 40.0, 50.0)  # omega, y, A (deg), lambda (deg)
+DEMO_TARGET = 0.15  # m/s
 
 
 def run_demo(steps: int = 300, skip: int = 100,
-             gait: tuple[float, float, float, float] = REFERENCE_GAIT) -> dict:
+             gait: tuple[float, float, float, float] = DEMO_GAIT) -> dict:
   """Runs the gait for `steps` control steps; averages after `skip`."""
   from snake_suite.agents import GaitEquation  # pylint: disable=g-import-not-at-top
   env = suite.load('snake', 'track_velocity', task_kwargs={
-      'target_velocity': 0.15, 'episode_steps': steps, 'random': 0})
+      'target_velocity': DEMO_TARGET, 'episode_steps': steps, 'random': 0})
   policy = GaitEquation(*gait)
   timestep = env.reset()
   velocity, power, reward = [], [], []
@@ -49,9 +53,10 @@ def _main(args: argparse.Namespace) -> int:
   if args.steps < 2:
     raise ValueError('--steps must be >= 2.')
   result = run_demo(args.steps, skip=min(100, args.steps // 2))
-  omega, y, amplitude, lam = REFERENCE_GAIT
+  omega, y, amplitude, lam = DEMO_GAIT
   print(f'gait equation omega={omega} rad/s, y={y}, A={amplitude} deg, '
-        f'lambda={lam} deg, {args.steps} steps of 50 ms')
+        f'lambda={lam} deg, {args.steps} steps of 50 ms, v_t = {DEMO_TARGET} '
+        'm/s')
   for key, value in result.items():
     print(f'  {key:>14}: {value:.4f}')
   return 0
