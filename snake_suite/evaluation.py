@@ -76,6 +76,17 @@ class ProtocolConstants:
     """Mean normal force per wheel, m g / n_wheels."""
     return self.mass_kg * energy.GRAVITY / self.n_wheels
 
+  def power_floor(self, velocity) -> np.ndarray:
+    """`energy.power_floor` of the snake these constants describe, W."""
+    return np.asarray(energy.power_floor(
+        velocity, self.n_wheels, self.wheel_damping, self.wheel_radius_m,
+        self.normal_force_n, self.friction))
+
+  def normalised_power(self, power) -> np.ndarray:
+    """P_hat of total powers P, with the task's formula."""
+    return np.asarray(energy.normalised_power(
+        power, self.n_joints, self.torque_limit_nm, self.phi_dot_max))
+
 
 def protocol_constants(env) -> ProtocolConstants:
   """Reads the constants from a loaded snake environment."""
@@ -153,13 +164,11 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
       np.asarray(step_joint_power, dtype=np.float64)[..., skip:, :])
   power = profile.sum(axis=-1)
   c = constants
-  floor = energy.power_floor(velocity, c.n_wheels, c.wheel_damping,
-                             c.wheel_radius_m, c.normal_force_n, c.friction)
+  floor = c.power_floor(velocity)
   figures = {'velocity_mps': velocity, 'power_w': power}
   for j, column in enumerate(PROFILE_COLUMNS[:c.n_joints]):
     figures[column] = profile[..., j]
-  figures['normalised_power'] = np.asarray(energy.normalised_power(
-      power, c.n_joints, c.torque_limit_nm, c.phi_dot_max))
+  figures['normalised_power'] = c.normalised_power(power)
   figures['appv_j_per_m'] = _ratio(power, velocity)
   figures['cot'] = np.asarray(
       energy.cost_of_transport(power, velocity, c.mass_kg), dtype=np.float64)

@@ -44,7 +44,6 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from snake_suite import energy
 from snake_suite import evaluation
 from snake_suite import snake as snake_task
 
@@ -157,7 +156,7 @@ class Episode:
   @property
   def power_floor(self) -> np.ndarray:
     """P_floor at each step's forward velocity, W."""
-    return floor_at(self.velocity, self.constants)
+    return self.constants.power_floor(self.velocity)
 
   def summary(self, skip: int = 0) -> dict[str, float]:
     """The protocol's figures (`evaluation.summarise`) after `skip` steps.
@@ -171,21 +170,6 @@ class Episode:
                 **{k: float(v) for k, v in figures.items()},
                 target_velocity_mps=float(self.target_velocity[skip:].mean()),
                 episode_return=float(self.reward.sum()))
-
-
-def floor_at(velocity, constants: evaluation.ProtocolConstants) -> np.ndarray:
-  """`energy.power_floor` of the snake that `constants` describe, W."""
-  c = constants
-  return np.asarray(energy.power_floor(velocity, c.n_wheels, c.wheel_damping,
-                                       c.wheel_radius_m, c.normal_force_n,
-                                       c.friction))
-
-
-def normalised(power, constants: evaluation.ProtocolConstants) -> np.ndarray:
-  """P_hat of total powers P, with the task's formula."""
-  c = constants
-  return np.asarray(energy.normalised_power(power, c.n_joints,
-                                            c.torque_limit_nm, c.phi_dot_max))
 
 
 class EpisodeCapture:
@@ -253,7 +237,7 @@ class EpisodeCapture:
         body_quat=xquat[:, self._order],
         head_pos=head, joint_angle=angle, joint_torque=torque,
         joint_power=joint_power,
-        normalised_power=normalised(joint_power.sum(-1), self._constants),
+        normalised_power=self._constants.normalised_power(joint_power.sum(-1)),
         head_velocity=head_v, velocity=v, target_velocity=target,
         reward=reward, constants=self._constants,
         metadata=dict(metadata or {}), qpos=qpos)
@@ -298,7 +282,7 @@ def episode_from_states(env, qpos: np.ndarray, velocity: np.ndarray,
   steps = len(qpos) - 1
   constants = evaluation.protocol_constants(env)
   joint_power = np.asarray(joint_power, dtype=np.float64)
-  p_hat = normalised(joint_power.sum(-1), constants)
+  p_hat = constants.normalised_power(joint_power.sum(-1))
   target = np.broadcast_to(np.asarray(
       env.task.target_velocity if target_velocity is None else
       target_velocity, dtype=np.float64), (steps,))
@@ -500,7 +484,7 @@ def log_episode(episode: Episode, name: str = 'snake', *,
   ratio = np.divide(power, floor, out=np.full_like(power, np.nan),
                     where=floor > 0)
   n = np.arange(1, episode.steps + 1)
-  running_floor = floor_at(np.cumsum(episode.velocity) / n, episode.constants)
+  running_floor = episode.constants.power_floor(np.cumsum(episode.velocity) / n)
   running_power = np.cumsum(power) / n
   running = np.divide(running_power, running_floor,
                       out=np.full_like(power, np.nan), where=running_floor > 0)
