@@ -2,38 +2,41 @@
 
     snake-suite bayesopt --out runs/bayesopt
 
-The paper's protocol: 12 trials with omega fixed at 0.25, 0.5, ..., 3.0
-rad/s; each optimises (y, A, lambda) within Table 1's bounds with 10
-exploration and 100 guided evaluations, minimising energy per distance.
+The protocol of the authors' code: 12 studies, study k drawing omega from
+the band [k/4, (k+1)/4] (k = 0..11) and y, A and lambda within their bounds
+(`gait.BO_BOUNDS`: y 0.1-0.5, A 40-130 deg, lambda 40-190 deg), each with 10
+exploration and 100 guided evaluations.
+
+Objective (`--objective`):
+* 'appv' (default), the paper's stated purpose, "minimum power consumption
+  at different velocities": APPV P / v in J/m, minimised. Also 'cot' and
+  'p_over_floor'. The GP models log10 of it, which has the same minimiser and
+  keeps one very wasteful gait from flattening the model. Gaits that do not
+  move forward (v < MIN_PROGRESS_MPS) or diverge get the finite penalty
+  PENALTY[objective] (above every forward gait's value), and values above
+  the penalty are capped to it, so the GP never sees inf.
+* 'velocity', what the authors' code actually returned to its optimiser:
+  the mean velocity of the head towards its target point
+  (`head_progress_mps`, their velocity), maximised. Diverged gaits score 0.
 
 Choices:
 * Library: Optuna's `GPSampler` (a Gaussian process with log EI, fitted by
-  Optuna; no GP code here) over an SQLite study per omega, as the issue
-  measured (about 70 ms per proposal in 4-D with 100 observations).
+  Optuna; no GP code here) over an SQLite study per band.
 * Exploration: the first `n_startup` evaluations of each study are a
   seeded Latin hypercube, enqueued into the study when it is created
-  (better spread than 10 uniform draws; `GPSampler(n_startup_trials=...)`
-  then models from the 11th evaluation on).
-* Objective (`--objective`, default 'appv'): APPV P / v in J/m, or COT or
-  P / P_floor. The GP models log10 of it, which has the same minimiser and
-  keeps one very wasteful gait from flattening the model. Gaits that do not
-  move forward (v < MIN_PROGRESS_MPS) or diverge get the finite penalty
-  PENALTY[objective] (above every forward Table 1 gait's value), and
-  values above the penalty are capped to it, so the GP never sees inf.
-* Parallelism: the 12 studies advance in lockstep: each round asks one
+  (`GPSampler(n_startup_trials=...)` then models from the 11th evaluation).
+* Parallelism: the studies advance in lockstep: each round asks one
   evaluation of every unfinished study and evaluates the round as one batch
-  in the batched engine (or as Ray tasks). Each study stays sequential, as
-  in the paper, and the rollout threads stay busy.
+  in the batched engine (or as Ray tasks). Each study stays sequential.
 * Reproducible and resumable: each proposal comes from a sampler seeded by
   (seed, study, trial number), so it depends only on the study's history,
   which the database holds. A killed run loses nothing: evaluations asked
   but not told (RUNNING) are evaluated again from their stored parameters
-  (the simulation is deterministic), then the run goes on; the rerun
-  arrives at the same trials as an uninterrupted run.
+  (the simulation is deterministic), then the run goes on.
 
 Outputs in `--out`: `bayesopt.db` (the studies), `bayesopt_results.csv`
-(every evaluation, the grid's columns plus `study`, `trial`, `objective`),
-`bayesopt_best.csv` (the best set per omega).
+(every evaluation, the grid's columns plus `study`, `band`, `trial`,
+`objective`), `bayesopt_best.csv` (the best set per band).
 """
 
 from __future__ import annotations
@@ -60,29 +63,58 @@ RESULTS_TABLE = 'bayesopt_results.csv'
 BEST_TABLE = 'bayesopt_best.csv'
 N_STARTUP = 10  # the paper's exploration samples per trial.
 N_GUIDED = 100  # the paper's exploitation samples per trial.
-OPTIMISED = ('y', 'amplitude_deg', 'lambda_deg')  # omega is fixed per study.
-# Objective name -> result column; all are minimised.
+OPTIMISED = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
+# Objective name -> result column. All but 'velocity' are minimised.
 OBJECTIVES = {'appv': 'appv_j_per_m', 'cot': 'cot',
-              'p_over_floor': 'p_over_floor'}
+              'p_over_floor': 'p_over_floor', 'velocity': 'head_progress_mps'}
+MAXIMISED = ('velocity',)
 MIN_PROGRESS_MPS = 0.005  # below this a gait counts as not moving forward.
-# Finite stand-ins for "no progress", above every forward Table 1 gait: the
-# grid's APPV reaches ~400 J/m (median ~50), COT ~3.6, P / P_floor ~6500.
-# The COT penalty is the APPV one over m g (m = 11.7 kg).
-PENALTY = {'appv': 1e3, 'cot': 1e3 / (11.7 * 9.81), 'p_over_floor': 1e5}
+# Finite stand-ins for "no progress", above every forward gait's value: on
+# the authors' robot the gaits draw up to ~200 W, so at 5 mm/s APPV stays
+# below 4e4 J/m; the COT penalty is the APPV one over m g (m = 29 kg); the
+# power floor vanishes as v -> 0, so P / P_floor gets a far larger one.
+PENALTY = {'appv': 1e5, 'cot': 1e5 / (29.0 * 9.81), 'p_over_floor': 1e9}
 
 
-def study_name(omega: float) -> str:
-  return f'omega_{omega:.4f}'
+def study_name(band: int) -> str:
+  return f'band_{band:02d}'
+
+
+def check_objective(objective: str) -> str:
+  if objective not in OBJECTIVES:
+    raise ValueError(f'objective must be one of {sorted(OBJECTIVES)}, got '
+                     f'{objective!r}.')
+  return objective
 
 
 def objective_value(row: Mapping, objective: str) -> float:
-  """The value minimised: the capped, penalised objective (see module doc)."""
+  """The objective's value for a row: penalised and capped when minimised.
+
+  'velocity' is the raw head-progress velocity, 0 for a diverged gait.
+  """
+  if objective in MAXIMISED:
+    value = float(row[OBJECTIVES[objective]])
+    return value if (not bool(row['diverged']) and np.isfinite(value)) else 0.0
   penalty = PENALTY[objective]
   value = float(row[OBJECTIVES[objective]])
   if (bool(row['diverged']) or not np.isfinite(row['velocity_mps']) or
       row['velocity_mps'] < MIN_PROGRESS_MPS or not np.isfinite(value)):
     return penalty
   return min(value, penalty)
+
+
+def study_value(objective_value_: float, objective: str) -> float:
+  """What the GP sees (always minimised): log10 of a minimised objective,
+  minus the velocity."""
+  if objective in MAXIMISED:
+    return -float(objective_value_)
+  return float(np.log10(objective_value_))
+
+
+def band_bounds(band: int, convention: str
+                ) -> dict[str, tuple[float, float]]:
+  """The search box of one band's study."""
+  return {'omega': gait.omega_band(band), **gait.BO_BOUNDS[convention]}
 
 
 def startup_points(n: int, seed: int, bounds: Mapping[str, tuple[float, float]]
@@ -108,24 +140,25 @@ def derived_seed(*keys: int) -> int:
 
 
 class _Study:
-  """One omega's Optuna study and its reproducible proposals."""
+  """One band's Optuna study and its reproducible proposals."""
 
-  def __init__(self, storage, index: int, omega: float, seed: int,
-               n_startup: int, n_total: int, bounds):
+  def __init__(self, storage, band: int, seed: int, n_startup: int,
+               n_total: int, bounds, objective: str):
     import optuna  # pylint: disable=g-import-not-at-top
     self._optuna = optuna
-    self.index, self.omega = index, omega
+    self.index = self.band = band
     self._seed, self._n_startup, self._n_total = seed, n_startup, n_total
+    self._objective = objective
     self._distributions = _distributions(bounds)
     self._storage = storage
     self.study = optuna.create_study(storage=storage,
-                                     study_name=study_name(omega),
+                                     study_name=study_name(band),
                                      direction='minimize',
                                      load_if_exists=True)
-    self._study_id = storage.get_study_id_from_name(study_name(omega))
+    self._study_id = storage.get_study_id_from_name(study_name(band))
     # Enqueue what a killed run may not have (enqueuing is per trial).
     trials = self.study.get_trials(deepcopy=False)
-    points = startup_points(n_startup, derived_seed(seed, index), bounds)
+    points = startup_points(n_startup, derived_seed(seed, band), bounds)
     for point in points[len(trials):]:
       self.study.enqueue_trial(point)
 
@@ -164,7 +197,7 @@ class _Study:
     return trial.number, dict(trial.params)
 
   def tell(self, number: int, objective: float, row: Mapping) -> None:
-    """Stores the evaluation's row with the trial, then tells log10."""
+    """Stores the evaluation's row with the trial, then tells the GP."""
     trial_id = self._storage.get_trial_id_from_study_id_trial_number(
         self._study_id, number)
     for key, item in row.items():
@@ -172,7 +205,7 @@ class _Study:
         self._storage.set_trial_user_attr(trial_id, key, _jsonable(item))
     self._storage.set_trial_user_attr(trial_id, 'objective_value',
                                       float(objective))
-    self.study.tell(number, float(np.log10(objective)))
+    self.study.tell(number, study_value(objective, self._objective))
 
 
 def _jsonable(value):
@@ -185,22 +218,31 @@ def _jsonable(value):
   return value
 
 
-def bayesopt_settings(omegas, bounds, n_startup, n_guided, objective, steps,
+def bayesopt_settings(bands, convention, n_startup, n_guided, objective, steps,
                       skip, seed, task_kwargs) -> dict:
-  return {'omegas': [float(w) for w in omegas],
-          'bounds': {k: [float(b) for b in bounds[k]] for k in OPTIMISED},
+  return {'bands': [int(k) for k in bands], 'convention': convention,
+          'bounds': {study_name(k): {name: [float(b) for b in bounds]
+                                     for name, bounds in
+                                     band_bounds(k, convention).items()}
+                     for k in bands},
           'n_startup': n_startup, 'n_guided': n_guided,
-          'objective': objective, 'objective_transform': 'log10',
+          'objective': objective,
+          'objective_transform': ('negate' if objective in MAXIMISED
+                                  else 'log10'),
           'min_progress_mps': MIN_PROGRESS_MPS,
-          'penalty': PENALTY[objective], 'steps': steps, 'skip': skip,
+          'penalty': PENALTY.get(objective), 'steps': steps, 'skip': skip,
           'seed': seed, 'task_kwargs': dict(task_kwargs or {}),
           'sampler': 'optuna.samplers.GPSampler',
           'mujoco_version': mujoco.__version__,
           'model_sha256': search.model_sha256(steps, seed, task_kwargs)}
 
 
+ALL_BANDS = tuple(range(gait.N_OMEGA_BANDS))
+
+
 def bayesopt(out_dir: str, *,
-             omegas: Sequence[float] = gait.TABLE1_VALUES['omega'],
+             bands: Sequence[int] = ALL_BANDS,
+             convention: str = gait.DEFAULT_CONVENTION,
              n_startup: int = N_STARTUP, n_guided: int = N_GUIDED,
              objective: str = 'appv', steps: int = evaluation.EPISODE_STEPS,
              skip: int = evaluation.SKIP_STEPS, seed: int = 0,
@@ -212,7 +254,9 @@ def bayesopt(out_dir: str, *,
 
   Args:
     out_dir: The run's folder.
-    omegas: The fixed omega of each study, rad/s.
+    bands: The omega bands, one study each (0-based: band k draws omega in
+      [k/4, (k+1)/4]).
+    convention: The gait equation's convention (`gait.CONVENTIONS`).
     n_startup: Exploration evaluations per study.
     n_guided: GP-guided evaluations per study.
     objective: A key of `OBJECTIVES`.
@@ -230,17 +274,20 @@ def bayesopt(out_dir: str, *,
   Raises:
     ValueError: Bad arguments, or `out_dir` holds a different run.
   """
-  if objective not in OBJECTIVES:
-    raise ValueError(f'objective must be one of {sorted(OBJECTIVES)}, got '
-                     f'{objective!r}.')
+  check_objective(objective)
+  gait.check_convention(convention)
   if n_startup < 1 or n_guided < 0:
     raise ValueError(f'need n_startup >= 1 and n_guided >= 0, got '
                      f'{n_startup}, {n_guided}.')
   evaluation.check_protocol(steps, skip)
-  bounds = {k: gait.TABLE1_RANGES[k] for k in OPTIMISED}
-  omegas = [float(w) for w in omegas]
-  gait.check_parameters(np.array(omegas), 0.1, 40.0, 40.0)
-  settings = bayesopt_settings(omegas, bounds, n_startup, n_guided,
+  bands = [int(k) for k in bands]
+  if not bands:
+    raise ValueError('bands must name at least one omega band.')
+  if len(set(bands)) != len(bands):
+    raise ValueError(f'bands must not repeat, got {bands}.')
+  for k in bands:
+    gait.omega_band(k)  # validates
+  settings = bayesopt_settings(bands, convention, n_startup, n_guided,
                                objective, steps, skip, seed, task_kwargs)
   search.claim_folder(out_dir, KIND, settings)
   import optuna  # pylint: disable=g-import-not-at-top
@@ -248,13 +295,14 @@ def bayesopt(out_dir: str, *,
   storage = optuna.storages.RDBStorage(
       f'sqlite:///{os.path.abspath(os.path.join(out_dir, DATABASE))}')
   n_total = n_startup + n_guided
-  studies = [_Study(storage, i, w, seed, n_startup, n_total, bounds)
-             for i, w in enumerate(omegas)]
+  studies = [_Study(storage, k, seed, n_startup, n_total,
+                    band_bounds(k, convention), objective) for k in bands]
   started, start_time = search.utc_now(), time.perf_counter()
   done = sum(min(s.n_complete, n_total) for s in studies)
   bar = tqdm.tqdm(total=n_total * len(studies), initial=done, unit='eval',
                   desc='bayesopt', disable=not progress)
   engine_kwargs = {'steps': steps, 'skip': skip, 'seed': seed,
+                   'convention': convention,
                    'task_kwargs': dict(task_kwargs or {})}
   runner = None
   rounds = 0
@@ -267,10 +315,8 @@ def bayesopt(out_dir: str, *,
       if runner is None:
         runner = search.make_executor(executor, engine_kwargs, nthread,
                                       address)
-      params = pd.DataFrame([{
-          gait.PARAMETER_COLUMNS['omega']: s.omega,
-          **{gait.PARAMETER_COLUMNS[k]: p[k] for k in OPTIMISED}}
-                             for s, (_, p) in batch])
+      params = pd.DataFrame([{gait.PARAMETER_COLUMNS[k]: p[k]
+                              for k in OPTIMISED} for _, (_, p) in batch])
       table = search.run_batch(runner, params)
       for (s, (number, _)), row in zip(batch, table.to_dict('records')):
         s.tell(number, objective_value(row, objective), row)
@@ -302,20 +348,23 @@ def results_table(studies, objective: str) -> pd.DataFrame:
   for s in studies:
     for trial in s.trials(optuna.trial.TrialState.COMPLETE):
       rows.append({
-          'study': study_name(s.omega), 'trial': trial.number,
-          gait.PARAMETER_COLUMNS['omega']: s.omega,
+          'study': study_name(s.band), 'band': s.band, 'trial': trial.number,
           **{gait.PARAMETER_COLUMNS[k]: trial.params[k] for k in OPTIMISED},
           **trial.user_attrs,
           'objective': objective,
           'phase': 'startup' if trial.number < s.n_startup else 'guided'})
-  leading = ('study', 'trial') + tuple(gait.PARAMETER_COLUMNS.values())
+  leading = ('study', 'band', 'trial') + tuple(
+      gait.PARAMETER_COLUMNS.values())
   return evaluation.results_table(rows, leading=leading)
 
 
 def best_per_study(table: pd.DataFrame) -> pd.DataFrame:
-  """The evaluation with the least objective value of each study."""
-  best = table.loc[table.groupby('study', sort=False)['objective_value']
-                   .idxmin()]
+  """The evaluation with the best objective value of each study."""
+  objective = (str(table['objective'].iloc[0])
+               if len(table) and 'objective' in table else 'appv')
+  groups = table.groupby('study', sort=False)['objective_value']
+  best = table.loc[groups.idxmax() if objective in MAXIMISED
+                   else groups.idxmin()]
   return best.reset_index(drop=True)
 
 
@@ -324,24 +373,28 @@ def best_per_study(table: pd.DataFrame) -> pd.DataFrame:
 def add_subparser(subparsers) -> None:
   parser = subparsers.add_parser(
       'bayesopt', help='Bayesian optimisation of the gait equation, one '
-                       'study per omega (paper section 4.2; resumable)')
+                       'study per omega band (paper section 4.2; resumable)')
   search.add_protocol_arguments(parser)
-  parser.add_argument('--omega', type=search.float_list, default=None,
-                      help='comma-separated omegas, one study each '
-                           '(default: Table 1)')
+  parser.add_argument('--bands', type=search.int_list, default=None,
+                      help='comma-separated omega bands 0-11, one study '
+                           'each (default: all 12)')
   parser.add_argument('--startup', type=int, default=N_STARTUP,
                       help='exploration evaluations per study')
   parser.add_argument('--guided', type=int, default=N_GUIDED,
                       help='GP-guided evaluations per study')
   parser.add_argument('--objective', choices=sorted(OBJECTIVES),
-                      default='appv', help='minimised (log10) objective')
+                      default='appv',
+                      help="'appv' (default, the paper's purpose), 'cot', "
+                           "'p_over_floor' (minimised), or 'velocity' (the "
+                           "authors' code: maximised head progress)")
   parser.add_argument('--max-rounds', type=int, default=None,
                       help='stop after this many rounds (resume later)')
   parser.set_defaults(func=_main)
 
 
 def _main(args: argparse.Namespace) -> int:
-  table = bayesopt(args.out, omegas=args.omega or gait.TABLE1_VALUES['omega'],
+  table = bayesopt(args.out, bands=ALL_BANDS if args.bands is None
+                   else args.bands, convention=args.convention,
                    n_startup=args.startup, n_guided=args.guided,
                    objective=args.objective, steps=args.steps,
                    skip=args.skip, seed=args.seed, nthread=args.threads,
@@ -352,7 +405,7 @@ def _main(args: argparse.Namespace) -> int:
           'resume.')
     return 0
   best = best_per_study(table)
-  print(best[['study', 'omega_rad_s', 'y', 'amplitude_deg', 'lambda_deg',
-              'velocity_mps', 'power_w', 'appv_j_per_m']].to_string(
-                  index=False))
+  print(best[['study', 'omega', 'y', 'amplitude_deg', 'lambda_deg',
+              'velocity_mps', 'head_progress_mps', 'power_w',
+              'appv_j_per_m']].to_string(index=False))
   return 0

@@ -1,27 +1,36 @@
-"""The gait equation of Bing et al. (2019), eq. 9, as an open-loop policy.
-
-    phi(n, t) = (n / N * x + y) * A * sin(omega * t + lambda * n),  x = 1 - y
+"""The gait equation of Bing et al. (2019), as the authors ran it and as printed.
 
 `GaitEquation` is a dm_env policy (`policy(timestep) -> action`) so that
 grid search, Bayesian optimisation, tests and logging drive it exactly as
-they drive PPO. Because the gait is open loop, `control_sequence` also
-produces a whole episode of actions for many parameter sets at once; the
-batched engine (`snake_suite.batched`) feeds those to `mujoco.rollout`, and
-the policy reads its actions from the same function, so both engines see
+they drive PPO. It takes a `convention`:
+
+``'authors'`` (default): what produced the paper's gait results, read from
+the authors' code. For joint i = 1..N counted from the head (N = 8),
+
+    phi_i(t) = b + A (i y / N + 1 - y) cos(omega pi t - lambda i)
+    ctrl_i   = -phi_i (1 - exp(-0.5 t))
+
+with omega in units of pi rad/s (Table 1's 0.25 ... 3 mean 0.25 pi ...
+3 pi rad/s), t = (k + 1) * 50 ms at control step k, phi in radians sent as
+the servo's ctrl (clamped to +-1.5 by the actuator), a soft start, and a
+closed-loop steering bias b = -(heading error in degrees) / 100, the heading
+error being the task's `heading_error` observation. Grid: lambda 40-180 deg
+(15 values), A 40-120 deg (9).
+
+``'paper'``: the printed equation 9,
+
+    phi(n, t) = (n / N x + y) A sin(omega t + lambda n),  x = 1 - y,
+
+open loop, omega in rad/s, t = k * 50 ms, n counted from the tail (so the
+wave runs head to tail and the head joint has the largest amplitude), phi a
+joint angle clipped to +-90 deg and mapped linearly onto the action range
+(+-1.5 <-> +-90 deg, the paper's text). Grid as printed: A 40-180 deg
+(15 values), lambda 40-120 deg (9).
+
+The README's table "Paper against code" lists these differences.
+`actions` computes a step's actions for a whole batch of parameter sets at
+once; the policy and the batched engine both call it, so both engines see
 bit-identical controls.
-
-Joint numbering: the paper does not say which end n = 1 is. Here n counts
-joints from the TAIL: n = N + 1 - j for the environment's joint j (j = 1
-between head and second module). With that choice the printed equation's
-wave travels from head to tail (the phase omega t + lambda n is constant
-where j grows with t), which drives the snake head first, and the amplitude
-factor n / N x + y is largest (1) at the head joint and smallest
-(x / N + y) at the tail, matching the paper's remark that the head joint
-spends most power.
-
-Units: omega in rad/s (t in s, t = k * 50 ms for control step k), A and
-lambda in degrees. Angles beyond the joint range (+-90 deg; A reaches
-180 deg) are clipped to it, as the servo would.
 """
 
 from __future__ import annotations
@@ -32,35 +41,77 @@ from typing import Mapping
 import dm_env
 import numpy as np
 
-from snake_suite import snake as snake_task
-from snake_suite.models import snake as snake_model
+CONTROL_TIMESTEP = 0.05  # s per policy call (the task's control step).
+ACTION_LIMIT = 1.5  # the task's action range.
+JOINT_LIMIT = math.pi / 2  # rad, the paper convention's clip of phi.
+ACTION_PER_RAD = ACTION_LIMIT / JOINT_LIMIT  # the paper's linear map.
+SOFT_START_RATE = 0.5  # 1/s, the authors' (1 - exp(-0.5 t)).
+STEERING_GAIN_DEG = 100.0  # the authors' b = -error_deg / 100.
+DEFAULT_CTRL_RANGE = 1.5  # the authors' servo ctrl range (bing2019 preset).
+HEADING_KEY = 'heading_error'  # the observation the closed loop reads.
 
-N_JOINTS = snake_model.N_MODULES - 1  # N of the equation.
-CONTROL_TIMESTEP = snake_task.CONTROL_TIMESTEP  # s per policy call.
-JOINT_LIMIT = snake_model.JOINT_RANGE  # rad, clip of phi.
-ACTION_LIMIT = snake_task.ACTION_LIMIT
-ACTION_TO_ANGLE = snake_task.ACTION_TO_ANGLE  # rad per action unit.
-# Policies compute actions in blocks of this many steps and cache them.
-_BLOCK_STEPS = 1000
-
+# A mid-grid gait of the authors' Table 1 (omega in pi rad/s, y, A deg,
+# lambda deg): what benchmarks and model checks drive the snake with.
+REFERENCE_GAIT = (1.0, 0.2, 80.0, 120.0)
+CONVENTIONS = ('authors', 'paper')
+DEFAULT_CONVENTION = 'authors'
 PARAMETERS = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
-# Result-table column of each parameter: units in the name.
-PARAMETER_COLUMNS = {'omega': 'omega_rad_s', 'y': 'y',
+# Result-table column of each parameter (omega's unit follows the
+# convention, recorded in the `convention` column).
+PARAMETER_COLUMNS = {'omega': 'omega', 'y': 'y',
                      'amplitude_deg': 'amplitude_deg',
                      'lambda_deg': 'lambda_deg'}
-# The paper's Table 1: the grid values; their extremes are the BO bounds.
-TABLE1_VALUES = {
-    'omega': tuple(0.25 * k for k in range(1, 13)),  # rad/s
-    'y': (0.1, 0.2, 0.3, 0.4),
-    'amplitude_deg': tuple(float(a) for a in range(40, 181, 10)),
-    'lambda_deg': tuple(float(a) for a in range(40, 121, 10)),
+_OMEGAS = tuple(0.25 * k for k in range(1, 13))
+_Y = (0.1, 0.2, 0.3, 0.4)
+_TO_180 = tuple(float(a) for a in range(40, 181, 10))
+_TO_120 = tuple(float(a) for a in range(40, 121, 10))
+# The grid of each convention: 12 x 4 x 15 x 9 = 6480 sets either way.
+GRID_VALUES = {
+    'authors': {'omega': _OMEGAS, 'y': _Y, 'amplitude_deg': _TO_120,
+                'lambda_deg': _TO_180},
+    'paper': {'omega': _OMEGAS, 'y': _Y, 'amplitude_deg': _TO_180,
+              'lambda_deg': _TO_120},
 }
-TABLE1_RANGES = {name: (min(v), max(v)) for name, v in TABLE1_VALUES.items()}
-# Relative slack on the range check, so that 0.1 * 3 style values pass.
-_RANGE_TOLERANCE = 1e-9
+TABLE1_VALUES = GRID_VALUES[DEFAULT_CONVENTION]
+# Bayesian optimisation: omega within band k = [k/4, (k+1)/4], k = 0..11, and
+# these bounds on the other parameters (the authors' code; the paper: "the
+# same boundaries as Table 1").
+OMEGA_BAND_WIDTH = 0.25
+N_OMEGA_BANDS = 12
+BO_BOUNDS = {
+    'authors': {'y': (0.1, 0.5), 'amplitude_deg': (40.0, 130.0),
+                'lambda_deg': (40.0, 190.0)},
+    'paper': {'y': (0.1, 0.4), 'amplitude_deg': (40.0, 180.0),
+              'lambda_deg': (40.0, 120.0)},
+}
+# Values accepted without allow_out_of_range: the grid and the BO bounds.
+VALID_RANGES = {
+    c: {'omega': (0.0, 3.0),
+        **{k: (min(min(GRID_VALUES[c][k]), BO_BOUNDS[c][k][0]),
+               max(max(GRID_VALUES[c][k]), BO_BOUNDS[c][k][1]))
+           for k in BO_BOUNDS[c]}}
+    for c in CONVENTIONS}
+TABLE1_RANGES = VALID_RANGES[DEFAULT_CONVENTION]
+_RANGE_TOLERANCE = 1e-9  # relative slack, so that 0.1 * 3 style values pass.
+
+
+def omega_band(k: int) -> tuple[float, float]:
+  """The omega bounds of BO band k (0-based), as the authors' code draws."""
+  if not isinstance(k, (int, np.integer)) or not 0 <= k < N_OMEGA_BANDS:
+    raise ValueError(f'omega band must be an integer in [0, '
+                     f'{N_OMEGA_BANDS}), got {k!r}.')
+  return (k * OMEGA_BAND_WIDTH, (k + 1) * OMEGA_BAND_WIDTH)
+
+
+def check_convention(convention: str) -> str:
+  if convention not in CONVENTIONS:
+    raise ValueError(f'Unknown gait convention {convention!r}; valid: '
+                     f'{list(CONVENTIONS)}.')
+  return convention
 
 
 def check_parameters(omega, y, amplitude_deg, lambda_deg, *,
+                     convention: str = DEFAULT_CONVENTION,
                      allow_out_of_range: bool = False
                      ) -> dict[str, np.ndarray]:
   """Validates gait parameters and returns them as float arrays.
@@ -68,24 +119,19 @@ def check_parameters(omega, y, amplitude_deg, lambda_deg, *,
   Scalars and arrays mix freely; every non-scalar parameter must have the
   same shape (the batch of parameter sets), scalars are broadcast to it.
 
-  Args:
-    omega: Temporal frequency, rad/s.
-    y: Linear reduction y (x = 1 - y).
-    amplitude_deg: Amplitude A, degrees.
-    lambda_deg: Spatial frequency (phase lag per joint), degrees.
-    allow_out_of_range: Accept finite values outside Table 1's ranges.
-
-  Returns:
-    A dict from parameter name to a float64 array of the common shape.
-
   Raises:
     ValueError: Naming the parameter that is not numeric, not finite, of a
-      mismatched shape, or (unless allowed) outside its Table 1 range.
+      mismatched shape, or (unless allowed) outside the convention's grid
+      and BO ranges (`VALID_RANGES`).
   """
+  ranges = VALID_RANGES[check_convention(convention)]
   values = {}
   for name, value in zip(PARAMETERS, (omega, y, amplitude_deg, lambda_deg)):
     try:
-      values[name] = np.asarray(value, dtype=np.float64)
+      array = np.asarray(value)
+      if array.dtype.kind not in 'biuf':
+        raise TypeError
+      values[name] = array.astype(np.float64)
     except (TypeError, ValueError) as e:
       raise ValueError(f'{name} must be numeric, got {value!r}.') from e
   shape = _common_shape(values)
@@ -94,13 +140,14 @@ def check_parameters(omega, y, amplitude_deg, lambda_deg, *,
     if bad.any():
       raise ValueError(f'{name} must be finite, got {array[bad].ravel()[:3]}.')
     if not allow_out_of_range:
-      lo, hi = TABLE1_RANGES[name]
+      lo, hi = ranges[name]
       slack = _RANGE_TOLERANCE * max(abs(lo), abs(hi))
       outside = (array < lo - slack) | (array > hi + slack)
       if outside.any():
         raise ValueError(
-            f'{name} = {array[outside].ravel()[:3]} lies outside the Table 1 '
-            f'range [{lo}, {hi}]; pass allow_out_of_range=True to use it.')
+            f'{name} = {array[outside].ravel()[:3]} lies outside the '
+            f'{convention!r} range [{lo}, {hi}]; pass '
+            'allow_out_of_range=True to use it.')
   return {name: np.broadcast_to(a, shape) for name, a in values.items()}
 
 
@@ -118,129 +165,150 @@ def _common_shape(values: Mapping[str, np.ndarray]) -> tuple[int, ...]:
   return shape
 
 
-def joint_numbers(n_joints: int = N_JOINTS) -> np.ndarray:
-  """The equation's n for environment joints j = 1..N (head first)."""
-  return n_joints + 1 - np.arange(1, n_joints + 1)
+def step_time(step: int, convention: str) -> float:
+  """The gait's t at control step `step` (0-based), s."""
+  offset = 1 if convention == 'authors' else 0
+  return (step + offset) * CONTROL_TIMESTEP
 
 
-def joint_angles(omega, y, amplitude_deg, lambda_deg, times,
-                 n_joints: int = N_JOINTS) -> np.ndarray:
-  """phi of every joint at every time, clipped to the joint range.
+def actions(params: Mapping[str, np.ndarray], step: int,
+            heading_error: np.ndarray | float, *,
+            convention: str = DEFAULT_CONVENTION, n_joints: int = 8,
+            ctrl_range: float = DEFAULT_CTRL_RANGE) -> np.ndarray:
+  """One control step's actions for a batch of parameter sets.
 
-  Pure and vectorised; expects parameters already validated (see
-  `check_parameters`), of one common shape S.
+  Pure and vectorised; `params` as returned by `check_parameters`, of one
+  shape S.
 
   Args:
-    omega: rad/s, shape S.
-    y: shape S.
-    amplitude_deg: degrees, shape S.
-    lambda_deg: degrees, shape S.
-    times: Times in s, shape (T,).
+    params: The four parameters, arrays of shape S.
+    step: The control step, 0-based.
+    heading_error: The task's `heading_error` (rad), shape S or scalar;
+      only the 'authors' convention reads it.
+    convention: 'authors' or 'paper'.
     n_joints: N.
+    ctrl_range: The servo's symmetric ctrl range: the 'authors' convention
+      sends phi as ctrl, which is the action times ctrl_range / 1.5.
 
   Returns:
-    Joint angles in rad, shape S + (T, n_joints), head joint first.
+    Actions in the task's units, shape S + (n_joints,), head joint first.
   """
+  t = step_time(step, convention)
   omega, y, amplitude, lam = (
-      np.asarray(v, dtype=np.float64)[..., None, None]
-      for v in (omega, y, np.deg2rad(amplitude_deg), np.deg2rad(lambda_deg)))
-  n = joint_numbers(n_joints).astype(np.float64)
-  t = np.asarray(times, dtype=np.float64)[:, None]
+      np.asarray(params[k], dtype=np.float64)[..., None] for k in PARAMETERS)
+  amplitude, lam = np.deg2rad(amplitude), np.deg2rad(lam)
+  if convention == 'authors':
+    i = np.arange(1, n_joints + 1, dtype=np.float64)
+    bias = -np.degrees(np.asarray(heading_error, dtype=np.float64)
+                       ) / STEERING_GAIN_DEG
+    bias = np.broadcast_to(bias, omega.shape[:-1])[..., None]
+    phi = bias + amplitude * (i * y / n_joints + 1 - y) * np.cos(
+        omega * math.pi * t - lam * i)
+    ctrl = -phi * (1.0 - math.exp(-SOFT_START_RATE * t))
+    return ctrl * (ACTION_LIMIT / ctrl_range)
+  check_convention(convention)
+  n = n_joints + 1 - np.arange(1, n_joints + 1, dtype=np.float64)
   envelope = (n / n_joints) * (1.0 - y) + y
   phi = envelope * amplitude * np.sin(omega * t + lam * n)
-  return np.clip(phi, -JOINT_LIMIT, JOINT_LIMIT)
+  return np.clip(phi, -JOINT_LIMIT, JOINT_LIMIT) * ACTION_PER_RAD
 
 
-def control_sequence(omega, y, amplitude_deg, lambda_deg, steps: int, *,
-                     allow_out_of_range: bool = False,
-                     control_timestep: float = CONTROL_TIMESTEP
-                     ) -> np.ndarray:
-  """A whole episode of actions for one or many parameter sets.
-
-  Step k acts at t = k * control_timestep, as `GaitEquation` does.
-
-  Args:
-    omega, y, amplitude_deg, lambda_deg: See `check_parameters`.
-    steps: Number of control steps.
-    allow_out_of_range: Accept values outside Table 1.
-    control_timestep: Seconds per step.
-
-  Returns:
-    Actions in the task's units (angle / ACTION_TO_ANGLE, within
-    [-1.5, 1.5]), shape S + (steps, N) for parameters of shape S.
-
-  Raises:
-    ValueError: Invalid parameters (see `check_parameters`) or steps < 0.
-  """
-  if not isinstance(steps, (int, np.integer)) or steps < 0:
-    raise ValueError(f'steps must be an integer >= 0, got {steps!r}.')
-  p = check_parameters(omega, y, amplitude_deg, lambda_deg,
-                       allow_out_of_range=allow_out_of_range)
-  times = np.arange(steps) * control_timestep
-  angles = joint_angles(p['omega'], p['y'], p['amplitude_deg'],
-                        p['lambda_deg'], times)
-  return angles / ACTION_TO_ANGLE
+def is_closed_loop(convention: str) -> bool:
+  """Whether the convention reads the heading error (needs feedback)."""
+  return check_convention(convention) == 'authors'
 
 
 class GaitEquation:
-  """Open-loop gait-equation policy: `policy(timestep) -> action`.
+  """Gait-equation policy: `policy(timestep) -> action`.
 
-  Keeps its own step counter, reset by a FIRST timestep, so it needs
-  nothing from the observation and serves any target velocity.
+  Keeps its own step counter, reset by a FIRST timestep. The 'authors'
+  convention steers with the observation's `heading_error`; the 'paper'
+  convention is open loop.
   """
 
   def __init__(self, omega: float, y: float, amplitude_deg: float,
-               lambda_deg: float, *, allow_out_of_range: bool = False):
+               lambda_deg: float, *, convention: str = DEFAULT_CONVENTION,
+               allow_out_of_range: bool = False, n_joints: int = 8,
+               ctrl_range: float = DEFAULT_CTRL_RANGE):
     """Builds the policy.
 
     Args:
-      omega: Temporal frequency, rad/s (Table 1: 0.25-3).
-      y: Linear reduction, x = 1 - y (Table 1: 0.1-0.4).
-      amplitude_deg: Amplitude A, degrees (Table 1: 40-180).
-      lambda_deg: Spatial frequency lambda, degrees (Table 1: 40-120).
-      allow_out_of_range: Accept finite values outside Table 1.
+      omega: Temporal frequency: pi rad/s ('authors') or rad/s ('paper').
+      y: Linear reduction y.
+      amplitude_deg: Amplitude A, degrees.
+      lambda_deg: Spatial frequency lambda, degrees.
+      convention: 'authors' (default) or 'paper'; see the module doc.
+      allow_out_of_range: Accept finite values outside the ranges.
+      n_joints: The snake's joints (N).
+      ctrl_range: The servo's ctrl range ('authors' convention; 1.5 for the
+        authors' robot, pi / 2 for the `light` preset).
 
     Raises:
-      ValueError: A parameter is not a finite scalar, or is outside Table 1
-        without `allow_out_of_range`; the message names it.
+      ValueError: A parameter is not a finite scalar, or is outside the
+        convention's ranges without `allow_out_of_range`; an unknown
+        convention.
     """
     for name, value in zip(PARAMETERS, (omega, y, amplitude_deg, lambda_deg)):
       if np.ndim(value) != 0:
         raise ValueError(f'{name} must be a scalar, got shape '
                          f'{np.shape(value)}.')
+    if not (isinstance(n_joints, (int, np.integer)) and n_joints >= 1):
+      raise ValueError(f'n_joints must be an integer >= 1, got {n_joints!r}.')
+    if not ctrl_range > 0:
+      raise ValueError(f'ctrl_range must be > 0, got {ctrl_range!r}.')
     p = check_parameters(omega, y, amplitude_deg, lambda_deg,
+                         convention=convention,
                          allow_out_of_range=allow_out_of_range)
     self._params = {name: float(value) for name, value in p.items()}
-    self._allow_out_of_range = allow_out_of_range
-    self._actions = np.zeros((0, N_JOINTS))
+    self._convention = convention
+    self._n_joints = int(n_joints)
+    self._ctrl_range = float(ctrl_range)
     self._step = 0
+
+  @classmethod
+  def for_env(cls, env, *args, **kwargs) -> 'GaitEquation':
+    """A gait sized for `env`'s snake (joints and ctrl range)."""
+    config = env.task.snake.config
+    kwargs.setdefault('n_joints', config.n_joints)
+    kwargs.setdefault('ctrl_range', config.ctrl_range)
+    return cls(*args, **kwargs)
 
   @property
   def params(self) -> dict[str, float]:
     """The four parameters by name, as `GaitEquation(**params)` takes them."""
     return dict(self._params)
 
-  def columns(self) -> dict[str, float]:
+  @property
+  def convention(self) -> str:
+    return self._convention
+
+  def columns(self) -> dict[str, object]:
     """The parameters under their result-table column names."""
-    return {PARAMETER_COLUMNS[k]: v for k, v in self._params.items()}
+    return {**{PARAMETER_COLUMNS[k]: v for k, v in self._params.items()},
+            'convention': self._convention}
 
   def reset(self) -> None:
-    """Restarts the gait at t = 0."""
+    """Restarts the gait at its first step."""
     self._step = 0
 
   def __call__(self, timestep: dm_env.TimeStep) -> np.ndarray:
     if timestep.first():
       self._step = 0
-    if self._step >= len(self._actions):
-      # Same function, same times as the batched engine: identical floats.
-      steps = _BLOCK_STEPS * math.ceil((self._step + 1) / _BLOCK_STEPS)
-      self._actions = control_sequence(
-          **self._params, steps=steps,
-          allow_out_of_range=self._allow_out_of_range)
-    action = self._actions[self._step].copy()
+    error = 0.0
+    if self._convention == 'authors':
+      try:
+        error = float(np.ravel(timestep.observation[HEADING_KEY])[0])
+      except (KeyError, TypeError, IndexError) as e:
+        raise ValueError(
+            f"the 'authors' gait steers with the observation "
+            f"{HEADING_KEY!r}, which this timestep lacks; use a snake_suite "
+            "task or convention='paper'.") from e
+    action = actions(self._params, self._step, error,
+                     convention=self._convention, n_joints=self._n_joints,
+                     ctrl_range=self._ctrl_range)
     self._step += 1
     return action
 
   def __repr__(self) -> str:
     args = ', '.join(f'{k}={v:g}' for k, v in self._params.items())
-    return f'GaitEquation({args})'
+    return f'GaitEquation({args}, convention={self._convention!r})'

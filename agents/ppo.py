@@ -501,6 +501,13 @@ def export_policy(state: dict[str, Any], out_dir: str | os.PathLike,
   return path
 
 
+def pretrained_metadata() -> dict[str, Any]:
+  """The shipped policy's json: its config, command, log summary, model."""
+  resource = importlib.resources.files('snake_suite') / 'pretrained' / (
+      PRETRAINED_CONFIG)
+  return json.loads(resource.read_text(encoding='utf-8'))
+
+
 def load_pretrained() -> PPOPolicy:
   """The policy shipped in `snake_suite/pretrained/` (deterministic).
 

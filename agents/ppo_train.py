@@ -20,6 +20,7 @@ import dataclasses
 import inspect
 import json
 import math
+import os
 import pathlib
 import shlex
 import sys
@@ -423,9 +424,19 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
 
   trainer.train(out_dir, progress=progress, on_update=replot)
   plot_learning_curve(trainer.log, out_dir / CURVE_PNG)
-  summary = {'command': command, 'log_summary': log_summary(trainer.log)}
+  summary = {'command': command, 'log_summary': log_summary(trainer.log),
+             # Which robot it learned on, and what the run cost.
+             'model_sha256': _model_sha256(config),
+             'load_average_at_end': list(os.getloadavg())}
   ppo.export_policy(trainer.state_dict(), out_dir, summary)
   return trainer
+
+
+def _model_sha256(config: ppo.PPOConfig) -> str:
+  """Fingerprint of the robot the run trained on (`evaluation`'s)."""
+  from snake_suite import evaluation  # pylint: disable=g-import-not-at-top
+  env = evaluation.make_environment(steps=config.episode_steps)
+  return evaluation.model_fingerprint(env)
 
 
 # --- CLI ------------------------------------------------------------------

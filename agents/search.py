@@ -234,9 +234,11 @@ def parameter_grid(values: Mapping[str, Sequence[float]] = gait.TABLE1_VALUES
 
 def grid_settings(values: Mapping[str, Sequence[float]], steps: int,
                   skip: int, seed: int, chunk_size: int,
-                  task_kwargs: Mapping | None) -> dict:
+                  task_kwargs: Mapping | None,
+                  convention: str = gait.DEFAULT_CONVENTION) -> dict:
   """Everything the results depend on: a rerun must match it to resume."""
   return {'values': {k: [float(x) for x in values[k]] for k in gait.PARAMETERS},
+          'convention': convention,
           'steps': steps, 'skip': skip, 'seed': seed,
           'chunk_size': chunk_size, 'task_kwargs': dict(task_kwargs or {}),
           'mujoco_version': mujoco.__version__,
@@ -267,7 +269,8 @@ def utc_now() -> str:
 
 
 def grid_search(out_dir: str, *,
-                values: Mapping[str, Sequence[float]] = gait.TABLE1_VALUES,
+                values: Mapping[str, Sequence[float]] | None = None,
+                convention: str = gait.DEFAULT_CONVENTION,
                 steps: int = evaluation.EPISODE_STEPS,
                 skip: int = evaluation.SKIP_STEPS, seed: int = 0,
                 chunk_size: int = batched.DEFAULT_CHUNK,
@@ -279,7 +282,10 @@ def grid_search(out_dir: str, *,
 
   Args:
     out_dir: The run's folder (see the module docstring for its layout).
-    values: Parameter values per name in `gait.PARAMETERS` (Table 1).
+    values: Parameter values per name in `gait.PARAMETERS`; None: the
+      convention's grid (`gait.GRID_VALUES`, the authors' Table 1 by
+      default).
+    convention: The gait equation's convention (`gait.CONVENTIONS`).
     steps, skip, seed: The protocol.
     chunk_size: Parameter sets per chunk file (and per rollout call).
     nthread: Rollout threads (local) or CPUs of a local Ray instance.
@@ -299,9 +305,14 @@ def grid_search(out_dir: str, *,
   evaluation.check_protocol(steps, skip)
   if chunk_size < 1:
     raise ValueError(f'chunk_size must be >= 1, got {chunk_size}.')
+  gait.check_convention(convention)
+  if values is None:
+    values = gait.GRID_VALUES[convention]
   grid = parameter_grid(values)
-  gait.check_parameters(**batched.parameter_arrays(grid))
-  settings = grid_settings(values, steps, skip, seed, chunk_size, task_kwargs)
+  gait.check_parameters(**batched.parameter_arrays(grid),
+                        convention=convention)
+  settings = grid_settings(values, steps, skip, seed, chunk_size, task_kwargs,
+                           convention)
   claim_folder(out_dir, GRID_KIND, settings)
   remove_torn_writes(os.path.join(out_dir, CHUNK_FOLDER))
   chunks = [grid.iloc[i:i + chunk_size].reset_index(drop=True)
@@ -314,7 +325,7 @@ def grid_search(out_dir: str, *,
   started, start_time = utc_now(), time.perf_counter()
   if todo:
     engine_kwargs = {'steps': steps, 'skip': skip, 'seed': seed,
-                     'chunk_size': chunk_size,
+                     'chunk_size': chunk_size, 'convention': convention,
                      'task_kwargs': dict(task_kwargs or {})}
     runner = make_executor(executor, engine_kwargs, nthread, address)
     bar = tqdm.tqdm(total=len(grid), initial=done_sets, unit='set',
@@ -344,12 +355,20 @@ def grid_search(out_dir: str, *,
 
 # --- Command line ------------------------------------------------------------
 
-def float_list(text: str) -> list[float]:
+def _number_list(text: str, kind: type, what: str) -> list:
   try:
-    return [float(x) for x in text.split(',') if x.strip()]
+    return [kind(x) for x in text.split(',') if x.strip()]
   except ValueError as e:
     raise argparse.ArgumentTypeError(
-        f'expected comma-separated numbers, got {text!r}') from e
+        f'expected comma-separated {what}, got {text!r}') from e
+
+
+def float_list(text: str) -> list[float]:
+  return _number_list(text, float, 'numbers')
+
+
+def int_list(text: str) -> list[int]:
+  return _number_list(text, int, 'integers')
 
 
 def add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
@@ -367,6 +386,10 @@ def add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
                       help='address of a running Ray cluster (ray only)')
   parser.add_argument('--no-progress', action='store_true',
                       help='hide the progress bar')
+  parser.add_argument('--convention', choices=gait.CONVENTIONS,
+                      default=gait.DEFAULT_CONVENTION,
+                      help="gait equation: the authors' code (default) or "
+                           'the printed equation')
 
 
 def add_subparser(subparsers) -> None:
@@ -381,16 +404,18 @@ def add_subparser(subparsers) -> None:
                      ('lambda_deg', '--lambda')):
     parser.add_argument(flag, dest=name, type=float_list, default=None,
                         help=f'comma-separated {name} values (default: '
-                             'Table 1)')
+                             "the convention's Table 1)")
   parser.add_argument('--max-chunks', type=int, default=None,
                       help='stop after this many chunks (resume later)')
   parser.set_defaults(func=_grid_main)
 
 
 def _grid_main(args: argparse.Namespace) -> int:
-  values = {name: (getattr(args, name) or gait.TABLE1_VALUES[name])
+  grid = gait.GRID_VALUES[args.convention]
+  values = {name: (getattr(args, name) or grid[name])
             for name in gait.PARAMETERS}
-  table = grid_search(args.out, values=values, steps=args.steps,
+  table = grid_search(args.out, values=values, convention=args.convention,
+                      steps=args.steps,
                       skip=args.skip, seed=args.seed,
                       chunk_size=args.chunk_size, nthread=args.threads,
                       executor=args.executor, address=args.address,

@@ -1,29 +1,42 @@
-"""A flat floor with the solver settings the snake is fast and accurate with.
+"""A flat floor with the physics options of the authors' model.
 
-dm_control's base arena asks for the elliptic friction cone and five noslip
-iterations; for eighteen sphere wheels on a plane that made `env.step` about
-3x slower than needed, so this arena replaces both (README, "Speed").
+The authors' model (MuJoCo 1.50) uses the Euler integrator, the pyramidal
+friction cone, the Newton solver and no noslip iterations; dm_control's base
+arena asks for the elliptic cone and five noslip iterations instead, so this
+arena sets all four explicitly. The timestep comes from the snake's config
+(12.5 ms for the authors' robot).
 """
 
 from __future__ import annotations
 
 from dm_control import composer
 
-PHYSICS_TIMESTEP = 0.01  # s: 5 substeps per 50 ms control step (README).
+PHYSICS_TIMESTEP = 0.0125  # s: the authors' 4 substeps per 50 ms step.
 FLOOR_SIZE = 50.0  # m, half-extent: a 1000-step episode covers < 10 m.
+# The authors' floor takes their default geom friction.
+FLOOR_FRICTION = (1.0, 0.05, 0.00001)
+# Contact margin of the floor. In the authors' model every geom, the floor
+# included, has margin 0.01 m, and MuJoCo 1.50 took the larger margin of a
+# geom pair: their wheels touched down at 0.01 m. MuJoCo 3.x/4.x adds the two
+# margins (tested: a 0.01 + 0.01 pair rests at 0.02 m), so the floor gets
+# none here and each pair keeps the authors' effective 0.01 m from the
+# snake's geoms (README, "Paper against code" and "Validation").
+FLOOR_MARGIN = 0.0
 
 
 class Floor(composer.Arena):
   """An infinite-looking checkered plane, lit for the tracking camera."""
 
   def _build(self, name: str = 'floor', timestep: float = PHYSICS_TIMESTEP,
-             size: float = FLOOR_SIZE):
+             size: float = FLOOR_SIZE, margin: float = FLOOR_MARGIN):
     """Builds the arena.
 
     Args:
       name: Model name.
       timestep: Physics timestep in seconds.
       size: Half-extent of the floor plane in metres.
+      margin: Contact margin of the floor in metres, added to every
+        snake geom's margin by MuJoCo.
 
     Raises:
       ValueError: A non-positive timestep or size.
@@ -49,7 +62,8 @@ class Floor(composer.Arena):
         texuniform=True, reflectance=0.1)
     self._ground = self._mjcf_root.worldbody.add(
         'geom', name='ground', type='plane', size=(size, size, 0.1),
-        material=material, contype=1, conaffinity=0)
+        material=material, contype=1, conaffinity=0,
+        friction=FLOOR_FRICTION, margin=margin)
     self._mjcf_root.worldbody.add(
         'light', name='top', pos=(0, 0, 5), dir=(0, 0, -1), directional=True)
 

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 
 import mujoco
 import numpy as np
 
+from snake_suite import evaluation
 from snake_suite import suite
-from snake_suite import snake as snake_task
-from snake_suite.model_check import REFERENCE_GAIT, gait_actions
+from snake_suite.agents import gait
 
 GOAL_RATIO = 0.85
 
@@ -38,16 +39,21 @@ class BenchResult:
 
 
 def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
-  """Times `rounds` episodes of each loop and keeps the best of each."""
+  """Times `rounds` episodes of each loop and keeps the best of each.
+
+  Both loops replay the same controls: the reference gait's actions,
+  recorded once in closed loop.
+  """
+  actions = evaluation.record_actions(gait.GaitEquation(*gait.REFERENCE_GAIT),
+                                      steps)
   env = suite.load('snake', 'track_velocity',
                    task_kwargs={'target_velocity': 0.15, 'random': 0,
                                 'episode_steps': steps + 1})
-  actions = gait_actions(REFERENCE_GAIT, steps)
   env.reset()
   physics = env.physics
   model = physics.model.ptr
   substeps = int(round(env.control_timestep() / model.opt.timestep))
-  ctrl = actions * snake_task.ACTION_TO_ANGLE  # the servo task's mapping
+  ctrl = env.task.snake.config.action_to_ctrl(actions)
   spec = mujoco.mjtState.mjSTATE_INTEGRATION
   initial = np.empty(mujoco.mj_stateSize(model, spec))
   mujoco.mj_getState(model, physics.data.ptr, initial, spec)
@@ -74,6 +80,7 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
 def format_result(result: BenchResult) -> str:
   raw_control = result.raw_physics_steps_per_s / result.substeps
   return '\n'.join([
+      f'load average (1 min): {os.getloadavg()[0]:.2f}',
       f'raw physics (mj_step, {result.substeps} substeps/step): '
       f'{result.raw_physics_steps_per_s:,.0f} physics steps/s '
       f'= {raw_control:,.0f} control steps/s',

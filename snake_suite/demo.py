@@ -14,8 +14,9 @@ import numpy as np
 from snake_suite import energy, suite
 
 # The grid's most efficient gait near 0.15 m/s (README, Figure 4), so that
-# the demo's velocity reward against v_t = 0.15 m/s means something.
-DEMO_GAIT = (0.5, 0.4, 40.0, 50.0)  # omega, y, A (deg), lambda (deg)
+# the demo's velocity reward against v_t = 0.15 m/s means something: the
+# authors' convention, omega in pi rad/s.
+DEMO_GAIT = (1.0, 0.3, 110.0, 100.0)  # omega, y, A (deg), lambda (deg)
 DEMO_TARGET = 0.15  # m/s
 
 
@@ -54,7 +55,7 @@ def _main(args: argparse.Namespace) -> int:
     raise ValueError('--steps must be >= 2.')
   result = run_demo(args.steps, skip=min(100, args.steps // 2))
   omega, y, amplitude, lam = DEMO_GAIT
-  print(f'gait equation omega={omega} rad/s, y={y}, A={amplitude} deg, '
+  print(f'gait equation omega={omega} pi rad/s, y={y}, A={amplitude} deg, '
         f'lambda={lam} deg, {args.steps} steps of 50 ms, v_t = {DEMO_TARGET} '
         'm/s')
   for key, value in result.items():

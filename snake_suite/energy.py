@@ -12,11 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 GRAVITY = 9.81  # m/s^2
-# Maximum joint speed in the normalised power P_hat (the paper leaves it out):
-# the no-load speed of a typical hobby/Dynamixel-class servo, 60 rpm. With it,
-# the Table-1 gaits give P_hat of 0.001-0.26 (median 0.05), about the range
-# the paper's authors describe as realistic (README, "Model constants").
-PHI_DOT_MAX = 2 * np.pi  # rad/s
+# Maximum joint speed in the normalised power P_hat. The paper leaves it out;
+# the authors' code divides by 25 rad/s (the `bing2019` preset's
+# `phi_dot_max`). The task takes the value from the snake's config.
+PHI_DOT_MAX = 25.0  # rad/s
 
 
 def joint_power(torque: np.ndarray, joint_velocity: np.ndarray) -> np.ndarray:

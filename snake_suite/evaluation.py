@@ -7,6 +7,8 @@ remaining steps give:
   velocity_mps    mean of the task's per-step progress velocity (centre of
                   mass displacement along the tail-to-head heading, per
                   second; `TrackVelocity.last_velocity`),
+  head_progress_mps  mean of the authors' velocity, the head's approach to
+                  a point 2 m ahead (`TrackVelocity.last_head_progress`),
   power_w         mean total actuator power P = sum_j |tau_j dphi_j|,
   power_j<i>_w    the power profile P_bar_1..N (head joint first),
   normalised_power  P_hat of the mean power,
@@ -44,10 +46,19 @@ from snake_suite import suite
 EPISODE_STEPS = 1000  # the paper's test run.
 SKIP_STEPS = 200  # steps of acceleration left out.
 DOMAIN, TASK = 'snake', 'track_velocity'
-N_JOINTS = 8  # columns of the power profile (the default snake).
-PROFILE_COLUMNS = tuple(f'power_j{j}_w' for j in range(1, N_JOINTS + 1))
-METRIC_COLUMNS = ('velocity_mps', 'power_w') + PROFILE_COLUMNS + (
-    'normalised_power', 'appv_j_per_m', 'cot', 'p_over_floor')
+
+
+def profile_columns(n_joints: int) -> tuple[str, ...]:
+  """The power-profile columns of a snake with `n_joints` joints."""
+  return tuple(f'power_j{j}_w' for j in range(1, n_joints + 1))
+
+
+N_JOINTS = 8  # joints of the default snake: the tables' usual columns.
+PROFILE_COLUMNS = profile_columns(N_JOINTS)
+METRIC_COLUMNS = ('velocity_mps', 'head_progress_mps', 'power_w'
+                  ) + PROFILE_COLUMNS + (
+                      'normalised_power', 'appv_j_per_m', 'cot',
+                      'p_over_floor')
 # Every table row: controller metadata, the figures, then protocol settings.
 RESULT_COLUMNS = ('controller',) + METRIC_COLUMNS + (
     'diverged', 'target_velocity_mps', 'steps', 'skip', 'seed')
@@ -96,7 +107,7 @@ def protocol_constants(env) -> ProtocolConstants:
   return ProtocolConstants(
       mass_kg=mass, n_joints=config.n_joints, n_wheels=config.n_wheels,
       wheel_damping=config.wheel_damping, wheel_radius_m=config.wheel_radius,
-      friction=config.friction, torque_limit_nm=config.torque_limit,
+      friction=config.wheel_friction[0], torque_limit_nm=config.torque_limit,
       phi_dot_max=task.phi_dot_max, control_timestep_s=task.control_timestep)
 
 
@@ -144,7 +155,8 @@ def _ratio(numerator: np.ndarray, denominator: np.ndarray) -> np.ndarray:
 
 
 def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
-              skip: int, constants: ProtocolConstants
+              skip: int, constants: ProtocolConstants,
+              step_head_progress: np.ndarray | None = None
               ) -> dict[str, np.ndarray]:
   """The protocol's figures from per-step data (vectorised over a batch).
 
@@ -155,18 +167,27 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
       (..., steps, n_joints).
     skip: Leading steps to leave out.
     constants: See `protocol_constants`.
+    step_head_progress: The authors' velocity of each step, like
+      `step_velocity`; NaN figures if None.
 
   Returns:
-    A dict from each `METRIC_COLUMNS` name to an array of shape (...).
+    A dict from each metric name (`METRIC_COLUMNS`, with one profile column
+    per joint) to an array of shape (...).
   """
   velocity = np.asarray(step_velocity, dtype=np.float64)[..., skip:].mean(-1)
+  if step_head_progress is None:
+    head_progress = np.full(np.shape(velocity), np.nan)
+  else:
+    head_progress = np.asarray(step_head_progress, dtype=np.float64)[
+        ..., skip:].mean(-1)
   profile = energy.power_profile(
       np.asarray(step_joint_power, dtype=np.float64)[..., skip:, :])
   power = profile.sum(axis=-1)
   c = constants
   floor = c.power_floor(velocity)
-  figures = {'velocity_mps': velocity, 'power_w': power}
-  for j, column in enumerate(PROFILE_COLUMNS[:c.n_joints]):
+  figures = {'velocity_mps': velocity, 'head_progress_mps': head_progress,
+             'power_w': power}
+  for j, column in enumerate(profile_columns(c.n_joints)):
     figures[column] = profile[..., j]
   figures['normalised_power'] = c.normalised_power(power)
   figures['appv_j_per_m'] = _ratio(power, velocity)
@@ -184,6 +205,7 @@ class EvalResult:
   """
 
   velocity_mps: float
+  head_progress_mps: float
   power_w: float
   power_profile_w: tuple[float, ...]
   normalised_power: float
@@ -202,16 +224,16 @@ class EvalResult:
     for field in dataclasses.fields(self):
       value = getattr(self, field.name)
       if field.name == 'power_profile_w':
-        row.update(zip(PROFILE_COLUMNS, value))
+        row.update(zip(profile_columns(len(value)), value))
       else:
         row[field.name] = value
     return row
 
 
 def _nan_figures(n_joints: int) -> dict[str, np.ndarray]:
-  figures = {c: np.array(np.nan) for c in METRIC_COLUMNS}
-  for column in PROFILE_COLUMNS[n_joints:]:
-    del figures[column]
+  figures = {c: np.array(np.nan) for c in METRIC_COLUMNS
+             if c not in PROFILE_COLUMNS}
+  figures.update({c: np.array(np.nan) for c in profile_columns(n_joints)})
   return figures
 
 
@@ -241,6 +263,7 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
   task = env.task
   constants = protocol_constants(env)
   velocity = np.zeros(steps)
+  head_progress = np.zeros(steps)
   joint_power = np.zeros((steps, constants.n_joints))
   timestep = env.reset()
   diverged = False
@@ -251,20 +274,40 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
       diverged = True
       break
     velocity[k] = task.last_velocity
+    head_progress[k] = task.last_head_progress
     joint_power[k] = task.last_joint_power
   figures = (_nan_figures(constants.n_joints) if diverged else
-             summarise(velocity, joint_power, skip, constants))
+             summarise(velocity, joint_power, skip, constants, head_progress))
   return EvalResult(
       velocity_mps=float(figures['velocity_mps']),
+      head_progress_mps=float(figures['head_progress_mps']),
       power_w=float(figures['power_w']),
       power_profile_w=tuple(float(figures[c]) for c in
-                            PROFILE_COLUMNS[:constants.n_joints]),
+                            profile_columns(constants.n_joints)),
       normalised_power=float(figures['normalised_power']),
       appv_j_per_m=float(figures['appv_j_per_m']),
       cot=float(figures['cot']),
       p_over_floor=float(figures['p_over_floor']),
       diverged=diverged, target_velocity_mps=task.target_velocity,
       steps=steps, skip=skip, seed=seed)
+
+
+def record_actions(policy: Policy, steps: int, seed: int = 0,
+                   task_kwargs: Mapping | None = None,
+                   target_velocity: float | None = None) -> np.ndarray:
+  """The actions `policy` takes in one protocol episode, shape (steps, nu).
+
+  Benchmarks and model checks replay them open loop, so that two engines or
+  two timesteps see the same controls even for a closed-loop gait.
+  """
+  env = make_environment(target_velocity, steps, seed, task_kwargs)
+  timestep = env.reset()
+  out = []
+  for _ in range(steps):
+    action = np.asarray(policy(timestep), dtype=np.float64)
+    out.append(action)
+    timestep = env.step(action)
+  return np.array(out)
 
 
 # --- Result tables -----------------------------------------------------------

@@ -33,7 +33,7 @@ DPI = 150
 # The paper's markers: blue dots (grid), orange diamonds (BO), red (PPO).
 GRID_STYLE = dict(label='grid search', color='tab:blue', marker='.', s=6,
                   alpha=0.35, linewidths=0, rasterized=True)
-BAYESOPT_STYLE = dict(label='Bayesian optimisation (best per omega)',
+BAYESOPT_STYLE = dict(label='Bayesian optimisation (best per omega band)',
                       color='tab:orange', marker='D', s=36,
                       edgecolors='black', linewidths=0.5, zorder=4)
 BAYESOPT_ALL_STYLE = dict(label='BO evaluations', color='tab:orange',

@@ -1,16 +1,19 @@
 """`snake-suite model-check`: the evidence behind the model constants.
 
-The paper leaves the module width, wheel size, wheel damping, servo gains,
-contact parameters and timestep open. This command measures, for the current
-constants, what those choices must guarantee:
+This command measures, for the current constants (the authors' robot by
+default), what a snake on passive wheels must satisfy:
 
 * timestep convergence: speed, power and wheel slip of a reference gait at
-  the default physics timestep against a 10x finer one, and the rank
-  correlation of speed over a sample of Table-1 gaits;
+  the default physics timestep (12.5 ms) against a 5x finer one (2.5 ms),
+  and the rank correlation of speed over a sample of Table-1 gaits;
 * rolling, not skidding: wheel slip |u - omega r| / |u|, where u is the wheel
   centre's speed along its module's axis;
-* staying on the wheels: wheels within 1 mm of the floor and the largest
-  module lift, under the gait, uniform random actions and bang-bang actions.
+* staying on the wheels: wheels within 1 mm of the floor (beyond the
+  contact margin) and the largest module lift, under the gait, uniform
+  random actions and bang-bang actions.
+
+`--against-authors` instead compares the model with the authors' logged
+Bayesian optimisation (`snake_suite.validation`).
 """
 
 from __future__ import annotations
@@ -21,11 +24,13 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from snake_suite import evaluation
 from snake_suite import suite
-from snake_suite.models import arena as arena_lib
+from snake_suite.agents import gait
 
-REFERENCE_GAIT = (2.0, 0.2, 60.0, 60.0)  # omega, y, A (deg), lambda (deg)
-GROUNDED_TOLERANCE = 1e-3  # m: a wheel this close to the floor counts as down.
+GROUNDED_TOLERANCE = 1e-3  # m beyond the contact margin: a wheel this close
+# to the floor counts as down (MuJoCo holds contacts at the margin).
+FINE_FACTOR = 5  # 12.5 ms against 2.5 ms.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,40 +40,47 @@ class MotionStats:
   velocity: float  # m/s, mean forward progress.
   power: float  # W, mean total actuator power.
   slip: float  # mean |u - omega r| / mean |u| over wheels and steps.
-  grounded_wheels: float  # mean number of wheels within 1 mm of the floor.
-  max_lift: float  # m, largest module-centre rise above its rest height.
+  grounded_wheels: float  # mean number of wheels on the floor.
+  max_lift: float  # m, largest module-axis rise above its rest height.
 
 
-def gait_actions(params, steps: int) -> np.ndarray:
-  """Open-loop actions of a gait-equation parameter set, (steps, 8)."""
-  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
-  return gait.control_sequence(*params, steps)
+def replay(actions: np.ndarray):
+  """A policy that replays recorded actions, restarting at FIRST."""
+  state = {'k': 0}
+
+  def policy(timestep):
+    if timestep.first():
+      state['k'] = 0
+    action = actions[min(state['k'], len(actions) - 1)]
+    state['k'] += 1
+    return action
+  return policy
 
 
-def measure(actions: np.ndarray, physics_timestep: float = (
-    arena_lib.PHYSICS_TIMESTEP), skip: int = 100,
-            **snake_constants) -> MotionStats:
-  """Runs one episode of `actions` and measures it after `skip` steps.
+def measure(policy, steps: int, physics_timestep: float | None = None,
+            skip: int = 100, **snake_constants) -> MotionStats:
+  """Runs one episode of `policy` and measures it after `skip` steps.
 
   `snake_constants` override `SnakeConfig` fields, to compare variants.
   """
-  steps = len(actions)
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'target_velocity': 0.1, 'episode_steps': steps, 'random': 0,
       'physics_timestep': physics_timestep, **snake_constants})
-  env.reset()
+  timestep = env.reset()
   physics = env.physics
   model, data = physics.model.ptr, physics.data.ptr
   snake = env.task.snake
+  config = snake.config
   wheel_ids = np.asarray(physics.bind(snake.wheels).element_id)
   module_ids = model.body_parentid[wheel_ids]
   wheel_dofs = np.asarray(physics.bind(snake.wheel_joints).dofadr)
   modules = np.asarray(physics.bind(snake.modules).element_id)
-  radius = snake.config.wheel_radius
+  radius = config.wheel_radius
+  rest = data.xpos[modules, 2].copy()
   velocity6 = np.zeros(6)
   stats = dict(v=[], p=[], u=[], omega_r=[], grounded=[], lift=[])
-  for k, action in enumerate(actions):
-    env.step(action)
+  for k in range(steps):
+    timestep = env.step(policy(timestep))
     if k < skip:
       continue
     stats['v'].append(env.task.last_velocity)
@@ -77,10 +89,12 @@ def measure(actions: np.ndarray, physics_timestep: float = (
       mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body,
                                velocity6, 0)
       stats['u'].append(velocity6[3:] @ data.xmat[module].reshape(3, 3)[:, 0])
+    # The wheel spins about its body's y axis: omega r is the rolling speed.
     stats['omega_r'].extend(data.qvel[wheel_dofs] * radius)
     heights = data.xpos[wheel_ids, 2] - radius
-    stats['grounded'].append(np.sum(heights < GROUNDED_TOLERANCE))
-    stats['lift'].append(np.max(data.xpos[modules, 2] - radius))
+    stats['grounded'].append(np.sum(
+        heights < config.margin + GROUNDED_TOLERANCE))
+    stats['lift'].append(np.max(data.xpos[modules, 2] - rest))
   u, omega_r = np.array(stats['u']), np.array(stats['omega_r'])
   return MotionStats(
       velocity=float(np.mean(stats['v'])), power=float(np.mean(stats['p'])),
@@ -90,12 +104,10 @@ def measure(actions: np.ndarray, physics_timestep: float = (
 
 
 def sample_table1_gaits(n: int, seed: int) -> list[tuple[float, ...]]:
-  """n gaits drawn uniformly from the Table-1 grid."""
-  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  """n gaits drawn uniformly from the (authors') Table-1 grid."""
   rng = np.random.default_rng(seed)
   axes = gait.TABLE1_VALUES
-  return [tuple(float(rng.choice(axes[name])) for name in
-                ('omega', 'y', 'amplitude_deg', 'lambda_deg'))
+  return [tuple(float(rng.choice(axes[name])) for name in gait.PARAMETERS)
           for _ in range(n)]
 
 
@@ -106,26 +118,34 @@ def _rank_correlation(a, b) -> float:
 
 
 def run(steps: int = 600, n_gaits: int = 16, seed: int = 0,
-        fine_factor: int = 10) -> dict:
-  """All model-check figures as a dict of printable rows."""
-  dt = arena_lib.PHYSICS_TIMESTEP
+        fine_factor: int = FINE_FACTOR) -> dict:
+  """All model-check figures as a dict of printable rows.
+
+  The reference gait's actions are recorded in closed loop at the default
+  timestep and replayed at both timesteps, so the comparison sees identical
+  controls; the rank correlation runs each sampled gait closed loop at both.
+  """
+  env = suite.load('snake', 'track_velocity')
+  dt = float(env.physics.model.opt.timestep)
   fine = dt / fine_factor
   rng = np.random.default_rng(seed)
-  policies = {
-      'reference gait': gait_actions(REFERENCE_GAIT, steps),
+  actions = {
+      'reference gait': evaluation.record_actions(
+          gait.GaitEquation(*gait.REFERENCE_GAIT), steps),
       'uniform random': rng.uniform(-1.5, 1.5, size=(steps, 8)),
       'bang-bang random': 1.5 * rng.choice([-1.0, 1.0], size=(steps, 8)),
   }
   rows = {}
-  for name, actions in policies.items():
+  for name, sequence in actions.items():
     for timestep in (dt, fine):
-      rows[(name, timestep)] = measure(actions, timestep)
+      rows[(name, timestep)] = measure(replay(sequence), steps, timestep)
   gaits = sample_table1_gaits(n_gaits, seed)
-  speed = {timestep: [measure(gait_actions(g, steps // 2), timestep,
+  speed = {timestep: [measure(gait.GaitEquation(*g), steps // 2, timestep,
                               skip=steps // 8).velocity for g in gaits]
            for timestep in (dt, fine)}
   return dict(rows=rows, rank_correlation=_rank_correlation(
-      speed[dt], speed[fine]), gaits=gaits, speeds=speed)
+      speed[dt], speed[fine]), gaits=gaits, speeds=speed, dt=dt,
+              fine_factor=fine_factor)
 
 
 def format_report(result: dict) -> str:
@@ -137,16 +157,23 @@ def format_report(result: dict) -> str:
                  f'{s.max_lift * 1e3:.1f} |')
   lines.append('')
   lines.append(f'Spearman rank correlation of speed over '
-               f'{len(result["gaits"])} Table-1 gaits, dt '
-               f'{arena_lib.PHYSICS_TIMESTEP * 1e3:g} ms vs 10x finer: '
-               f'{result["rank_correlation"]:.3f}')
+               f'{len(result["gaits"])} Table-1 gaits (closed loop), dt '
+               f'{result["dt"] * 1e3:g} ms vs {result["fine_factor"]}x '
+               f'finer: {result["rank_correlation"]:.3f}')
   return '\n'.join(lines)
 
 
 def add_subparser(subparsers) -> None:
   parser = subparsers.add_parser(
       'model-check', help='Measure timestep convergence, wheel slip and '
-      'ground contact of the snake model.')
+      "ground contact of the snake model, or (--against-authors) compare it "
+      "with the authors' logged Bayesian optimisation.")
+  parser.add_argument('--against-authors', action='store_true',
+                      help="run the authors' BO protocol (bands 0, 3, 4, 8; "
+                           '10 + 100 evaluations; maximised velocity) and '
+                           'compare with their logs')
+  parser.add_argument('--out', default='runs/authors_check',
+                      help='folder of the --against-authors run (resumable)')
   parser.add_argument('--steps', type=int, default=600,
                       help='Control steps per episode (default 600).')
   parser.add_argument('--gaits', type=int, default=16,
@@ -156,6 +183,14 @@ def add_subparser(subparsers) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
+  if args.against_authors:
+    from snake_suite import validation  # pylint: disable=g-import-not-at-top
+    table = validation.run(args.out)
+    if table is None:
+      print(f'partial run saved in {args.out}; rerun to resume.')
+      return 0
+    print(validation.format_table(table))
+    return 0
   if args.steps < 50 or args.gaits < 3:
     raise ValueError('--steps must be >= 50 and --gaits >= 3.')
   print(format_report(run(args.steps, args.gaits, args.seed)))

@@ -20,7 +20,9 @@ alone and the envelope columns are NaN.
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
+import multiprocessing
 import pathlib
 from typing import Sequence
 
@@ -37,6 +39,7 @@ from snake_suite import ppo_figures
 TARGET_VELOCITIES = tuple(np.round(np.arange(0.025, 0.25 + 1e-9, 0.005), 3))
 RESULTS_CSV = 'ppo_results.csv'
 REPORT_VELOCITY = 0.15  # m/s, the paper's savings example.
+DEFAULT_WORKERS = 2  # evaluation processes: the reference machine's cores.
 
 
 def load(policy: str):
@@ -65,19 +68,48 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
   return tuple(tables)
 
 
+def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
+                  name: str) -> dict:
+  """One target's row; a module-level function so that workers can run it."""
+  import torch  # pylint: disable=g-import-not-at-top
+  torch.set_num_threads(1)  # the same arithmetic in every process.
+  result = evaluation.evaluate(policy, target_velocity=float(target),
+                               steps=steps, skip=skip, seed=seed)
+  return result.as_row(controller=name)
+
+
 def evaluate_policy(policy, name: str,
                     targets: Sequence[float] = TARGET_VELOCITIES,
                     envelope: pd.DataFrame | None = None,
                     seed: int = 0, steps: int = evaluation.EPISODE_STEPS,
                     skip: int = evaluation.SKIP_STEPS,
-                    progress: bool = False) -> pd.DataFrame:
-  """The protocol at every target, as a result table with tracking columns."""
-  rows = []
-  for target in tqdm.tqdm(targets, desc='evaluation', unit='target',
-                          disable=not progress):
-    result = evaluation.evaluate(policy, target_velocity=float(target),
-                                 steps=steps, skip=skip, seed=seed)
-    rows.append(result.as_row(controller=name))
+                    progress: bool = False,
+                    workers: int = DEFAULT_WORKERS) -> pd.DataFrame:
+  """The protocol at every target, as a result table with tracking columns.
+
+  The targets' episodes are independent, so `workers` processes share them
+  (forked, one torch thread each); the rows are the same for any number of
+  workers and come back in target order.
+  """
+  if not isinstance(workers, int) or workers < 1:
+    raise ValueError(f'workers must be an integer >= 1, got {workers!r}.')
+  jobs = [(policy, float(t), steps, skip, seed, name) for t in targets]
+  bar = tqdm.tqdm(total=len(jobs), desc='evaluation', unit='target',
+                  disable=not progress)
+  if workers == 1 or len(jobs) < 2:
+    rows = []
+    for job in jobs:
+      rows.append(_evaluate_one(*job))
+      bar.update()
+  else:
+    context = multiprocessing.get_context('fork')
+    with concurrent.futures.ProcessPoolExecutor(
+        min(workers, len(jobs)), mp_context=context) as pool:
+      futures = [pool.submit(_evaluate_one, *job) for job in jobs]
+      for future in concurrent.futures.as_completed(futures):
+        bar.update()
+      rows = [f.result() for f in futures]
+  bar.close()
   table = evaluation.results_table(rows)
   table['velocity_error_mps'] = (table['velocity_mps']
                                  - table['target_velocity_mps']).abs()

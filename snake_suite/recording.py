@@ -75,6 +75,7 @@ class SnakeGeometry:
   n_modules: int
   module_half_size: tuple[float, float, float]
   wheel_radius: float
+  module_centre: tuple[float, float, float]  # box centre in its body frame.
   head_offset: tuple[float, float, float]  # head site in module_0's frame.
 
   @classmethod
@@ -84,9 +85,9 @@ class SnakeGeometry:
     return cls(
         body_names=tuple(b.name for b in (*snake.modules, *snake.wheels)),
         n_modules=len(snake.modules),
-        module_half_size=(c.module_length / 2, c.module_width / 2,
-                          c.module_height / 2),
+        module_half_size=tuple(float(x) for x in c.body_half_size),
         wheel_radius=c.wheel_radius,
+        module_centre=(-float(c.body_offset), 0.0, 0.0),
         head_offset=tuple(float(x) for x in snake.head_site.pos))
 
   @property
@@ -452,7 +453,8 @@ def log_episode(episode: Episode, name: str = 'snake', *,
   for i, body in enumerate(geo.body_names):
     path = f'{world}/{body}'
     if i < geo.n_modules:
-      shape = rr.Boxes3D(half_sizes=[geo.module_half_size], colors=[color],
+      shape = rr.Boxes3D(half_sizes=[geo.module_half_size],
+                         centers=[geo.module_centre], colors=[color],
                          fill_mode='solid')
     else:
       r = geo.wheel_radius

@@ -50,7 +50,7 @@ class Budget:
   """How much of each stage to run; `PAPER` is the paper's protocol."""
 
   grid_values: Mapping[str, Sequence[float]] | None  # None: Table 1.
-  bo_omegas: Sequence[float] | None  # None: the 12 Table-1 omegas.
+  bo_bands: Sequence[int] | None  # None: the 12 omega bands.
   bo_startup: int
   bo_guided: int
   ppo_timesteps: int
@@ -61,14 +61,14 @@ class Budget:
   record_steps: int | None  # None: a whole episode.
 
 
-PAPER = Budget(grid_values=None, bo_omegas=None, bo_startup=10,
+PAPER = Budget(grid_values=None, bo_bands=None, bo_startup=10,
                bo_guided=100, ppo_timesteps=3_000_000, ppo_overrides={},
                targets=None, steps=evaluation.EPISODE_STEPS,
                skip=evaluation.SKIP_STEPS, record_steps=None)
 SMALL = Budget(
     grid_values={'omega': (1.0, 2.0), 'y': (0.2,),
                  'amplitude_deg': (60.0, 120.0), 'lambda_deg': (60.0,)},
-    bo_omegas=(1.0,), bo_startup=3, bo_guided=2, ppo_timesteps=512,
+    bo_bands=(4,), bo_startup=3, bo_guided=2, ppo_timesteps=512,
     ppo_overrides={'num_workers': 0, 'envs_per_worker': 2, 'num_steps': 128,
                    'episode_steps': 60, 'warmup_episodes': 1},
     targets=(0.05, 0.15, 0.25), steps=60, skip=10, record_steps=20)
@@ -89,14 +89,42 @@ class Artefacts:
 # --- Inputs ------------------------------------------------------------------
 
 def shipped_artefacts() -> Artefacts:
-  """The package's trained policy and baseline tables."""
+  """The package's trained policy and baseline tables.
+
+  Raises:
+    ValueError: The shipped tables or policy were made on another robot
+      than the default one (their model fingerprints differ).
+  """
   from snake_suite import baselines  # pylint: disable=g-import-not-at-top
   from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
+  check_shipped_model()
   return Artefacts(
       policy=ppo.load_pretrained(), policy_name='ppo:pretrained',
       grid=baselines.load_baseline_table('grid'),
       bayesopt=baselines.load_baseline_table('bayesopt'),
       provenance={'source': 'shipped', **baselines.baseline_metadata()})
+
+
+def check_shipped_model() -> str:
+  """The default robot's fingerprint, if every shipped artefact shares it.
+
+  Raises:
+    ValueError: Naming the artefact that belongs to another robot.
+  """
+  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
+  current = evaluation.model_fingerprint(evaluation.make_environment())
+  meta = baselines.baseline_metadata()
+  found = {'grid table': meta['grid']['settings'].get('model_sha256'),
+           'BO tables': meta['bayesopt']['settings'].get('model_sha256'),
+           'PPO policy': ppo.pretrained_metadata().get('model_sha256')}
+  for name, sha in found.items():
+    if sha != current:
+      raise ValueError(
+          f'the shipped {name} was made on another robot (model '
+          f'{str(sha)[:12]}) than the default one ({current[:12]}); rerun '
+          'with --full to recompute it on this one.')
+  return current
 
 
 def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
@@ -114,7 +142,7 @@ def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
   stages.set_postfix_str('Bayesian optimisation')
   bo = bayesopt.bayesopt(
       str(work / 'bayesopt'),
-      omegas=budget.bo_omegas or gait.TABLE1_VALUES['omega'],
+      bands=budget.bo_bands or bayesopt.ALL_BANDS,
       n_startup=budget.bo_startup, n_guided=budget.bo_guided,
       progress=progress, **protocol)
   stages.update()
@@ -138,7 +166,7 @@ def estimate_seconds(budget: Budget, env_steps_per_s: float,
   from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
   values = budget.grid_values or gait.TABLE1_VALUES
   n_grid = int(np.prod([len(v) for v in values.values()]))
-  n_bo = len(budget.bo_omegas or gait.TABLE1_VALUES['omega']) * (
+  n_bo = len(budget.bo_bands or range(gait.N_OMEGA_BANDS)) * (
       budget.bo_startup + budget.bo_guided)
   n_targets = len(_targets(budget))
   return {
@@ -204,6 +232,11 @@ def comparison_table(ppo_rows: pd.DataFrame, envelope: pd.DataFrame
   })
   table['saving_pct'] = 100.0 * (1.0 - table['ppo_power_w'] /
                                  table['gait_power_w'])
+  # The best gait's distance from the power floor at the same speed.
+  constants = evaluation.protocol_constants(evaluation.make_environment())
+  floor = constants.power_floor(table['ppo_velocity_mps'].to_numpy(float))
+  with np.errstate(divide='ignore', invalid='ignore'):
+    table['gait_p_over_floor'] = table['gait_power_w'] / floor
   return table.reset_index(drop=True)
 
 
@@ -250,7 +283,8 @@ def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
 def format_comparison(comparison: pd.DataFrame) -> str:
   """The comparison as a Markdown table."""
   lines = ['| v_t (m/s) | PPO v (m/s) | PPO P (W) | best gait P (W) | saving '
-           '| PPO P / P_floor |', '|---|---|---|---|---|---|']
+           '| PPO P / P_floor | gait P / P_floor |',
+           '|---|---|---|---|---|---|---|']
   for _, r in comparison.iterrows():
     saving = ('n/a' if not np.isfinite(r['saving_pct'])
               else f'{r["saving_pct"]:.0f} %')
@@ -258,7 +292,8 @@ def format_comparison(comparison: pd.DataFrame) -> str:
               else f'{r["gait_power_w"]:.3f}')
     lines.append(f'| {r["target_velocity_mps"]:.3f} | '
                  f'{r["ppo_velocity_mps"]:.3f} | {r["ppo_power_w"]:.3f} | '
-                 f'{gait_p} | {saving} | {r["ppo_p_over_floor"]:.1f} |')
+                 f'{gait_p} | {saving} | {r["ppo_p_over_floor"]:.2f} | '
+                 f'{r["gait_p_over_floor"]:.2f} |')
   return '\n'.join(lines)
 
 
@@ -294,9 +329,18 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                       str(out / 'figure5'))
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
                           seed) if record else [])
+  from snake_suite import claims as claims_lib  # pylint: disable=g-import-not-at-top
+  gait_types = {v: claims_lib.gait_type(artefacts.policy, v, budget.steps,
+                                        budget.skip, seed)
+                for v in claims_lib.GAIT_TYPE_VELOCITIES}
+  claims, claim_numbers = claims_lib.measure(
+      comparison, ppo_rows, envelope, artefacts.grid, artefacts.bayesopt,
+      gait_types, gait_row)
 
   summary = headline(comparison)
   summary.update(
+      claims=[dataclasses.asdict(c) for c in claims],
+      claim_numbers=claim_numbers,
       envelope_drift=drift, recorded=recorded,
       wall_time_s=time.perf_counter() - started,
       date=datetime.date.today().isoformat(),
@@ -306,7 +350,7 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
       provenance=artefacts.provenance)
   (out / 'summary.json').write_text(json.dumps(_jsonable(summary), indent=2)
                                     + '\n')
-  (out / 'report.md').write_text(_markdown(summary, comparison))
+  (out / 'report.md').write_text(_markdown(summary, comparison, claims))
   return summary
 
 
@@ -316,7 +360,8 @@ def _cpu_count() -> int:
       else os.cpu_count() or 1
 
 
-def _markdown(summary: dict, comparison: pd.DataFrame) -> str:
+def _markdown(summary: dict, comparison: pd.DataFrame, claims) -> str:
+  from snake_suite import claims as claims_lib  # pylint: disable=g-import-not-at-top
   low, high = summary['paper_saving_pct']
   return f"""# snake_suite: reproduction of Bing et al. (IJCAI 2019)
 
@@ -336,6 +381,10 @@ the most efficient gait-equation set at that speed needs
 at {summary['targets_where_ppo_saves']} of {summary['targets_compared']}
 compared targets; its largest tracking error is
 {summary['max_velocity_error_mps']:.4f} m/s.
+
+## The paper's claims
+
+{claims_lib.format_table(claims)}
 
 ## Figure 3: power against velocity
 

@@ -8,10 +8,17 @@ and a1 = a2 = 0.2, b1 = 0.6.
 The velocity v is the snake's *progress*: the displacement of its centre of
 mass during the control step, projected on its heading (the horizontal unit
 vector from the tail tip to the head tip at the start of the step), divided
-by the step duration. The paper rewards the head velocity v_1, but the head
-of an undulating snake swings sideways at several times the forward speed: a
+by the step duration. The paper rewards the head velocity v_1 and the
+authors' code the head's approach to a point 2 m ahead; but the head of an
+undulating snake swings sideways at several times the forward speed, so a
 snake that wiggles in place would earn velocity reward. Progress of the
-centre of mass cannot be faked that way. v_1 stays in the observation.
+centre of mass cannot be faked that way. v_1 stays in the observation, and
+the authors' head-progress velocity is reported beside v
+(`last_head_progress`).
+
+The authors' target point (2 m ahead of the head on the x axis, placed at the
+start of every step) also defines `heading_error`, the observation their
+closed-loop gait steers with; it is not part of the paper's 26 values.
 """
 
 from __future__ import annotations
@@ -29,27 +36,27 @@ from dm_control.rl import control
 from dm_control.utils import containers
 
 from snake_suite import energy
+from snake_suite import kinematics
 from snake_suite.models import arena as arena_lib
 from snake_suite.models import snake as snake_lib
 
 SUITE = containers.TaggedTasks()
 
 # MuJoCo warnings that mean the simulation has gone unstable.
-_INSTABILITY_WARNINGS = np.array([
+INSTABILITY_WARNINGS = np.array([
     int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
     int(mujoco.mjtWarning.mjWARN_BADQACC)])
 
 CONTROL_TIMESTEP = 0.05  # s, the paper's 50 ms per step.
 EPISODE_STEPS = 1000  # control steps per episode.
-ACTION_LIMIT = 1.5  # the paper's action range [-1.5, 1.5] ...
-# ... maps linearly onto joint targets in [-90 deg, 90 deg].
-ACTION_TO_ANGLE = snake_lib.JOINT_RANGE / ACTION_LIMIT
+ACTION_LIMIT = snake_lib.ACTION_LIMIT  # the paper's action range +-1.5.
 TRAINING_SCHEDULE = (0.05, 0.10, 0.15, 0.20, 0.25)  # m/s, per episode.
 A1 = 0.2  # m/s: r_v reaches 0 at |v_t - v| = a1.
 A2 = 0.2  # shape exponent of r_v.
 B1 = 0.6  # slope of r_P.
 # The paper's 26-value observation, in its order (Table 2): phi, dphi, v_1,
-# tau, v_t. Environments return a dict; agents flatten it in this order.
+# tau, v_t. Environments return a dict (which also holds `heading_error`);
+# agents flatten it in this order.
 OBSERVATION_KEYS = ('snake/joints_pos', 'snake/joints_vel',
                     'snake/head_velocity', 'snake/joints_torque',
                     'target_velocity')
@@ -82,10 +89,13 @@ def snake_reward(target: float, velocity: float, p_hat: float) -> float:
 class TrackVelocity(composer.Task):
   """Slither forward at a commanded speed, spending as little power as possible.
 
-  Observation (26 values): the snake's joint angles, joint speeds, head speed
-  and joint torques, then the target speed. Action (8 values) in
-  [-1.5, 1.5]: joint targets, scaled linearly to [-90 deg, 90 deg] (for the
-  torque-motor variant: the actuator force, scaled to [-20 N, 20 N]).
+  Observation (26 values in `OBSERVATION_KEYS`): the snake's joint angles,
+  joint speeds, head speed and joint torques, then the target speed; the dict
+  also holds `heading_error` (rad), the closed-loop gait's steering input.
+  Action (8 values) in [-1.5, 1.5], mapped to ctrl by
+  `SnakeConfig.action_to_ctrl`: for the authors' robot the ctrl of their
+  position servos (the code's convention), for the `light` preset a joint
+  target of +-90 deg (the paper's text), for torque motors the force.
   Values outside the range are clipped; NaN or inf raise ValueError.
   """
 
@@ -96,13 +106,13 @@ class TrackVelocity(composer.Task):
                schedule: Sequence[float] = TRAINING_SCHEDULE,
                schedule_mode: str = 'cycle',
                episode_steps: int = EPISODE_STEPS,
-               physics_timestep: float = arena_lib.PHYSICS_TIMESTEP,
+               physics_timestep: float | None = None,
                control_timestep: float = CONTROL_TIMESTEP,
-               phi_dot_max: float = energy.PHI_DOT_MAX):
+               phi_dot_max: float | None = None):
     """Builds the task.
 
     Args:
-      snake: The robot; a default `Snake()` if None.
+      snake: The robot; a default `Snake()` (the authors' robot) if None.
       arena: The floor; a default `Floor` at `physics_timestep` if None.
       target_velocity: Fixed target speed v_t in m/s, or None to take it from
         `schedule` each episode.
@@ -111,9 +121,11 @@ class TrackVelocity(composer.Task):
       schedule_mode: 'cycle' (the paper: iterate over the schedule, one value
         per episode) or 'random' (uniform draw with the task's random state).
       episode_steps: Control steps per episode (fixed length, no early end).
-      physics_timestep: MuJoCo timestep in s; must divide control_timestep.
+      physics_timestep: MuJoCo timestep in s, dividing control_timestep;
+        None takes the snake config's (12.5 ms for the authors' robot).
       control_timestep: Duration of one agent step in s.
-      phi_dot_max: Joint speed normalising P_hat, rad/s.
+      phi_dot_max: Joint speed normalising P_hat, rad/s; None takes the
+        snake config's (25 rad/s, the authors' normaliser).
 
     Raises:
       ValueError: For any invalid argument, naming it.
@@ -131,12 +143,22 @@ class TrackVelocity(composer.Task):
     if not isinstance(episode_steps, (int, np.integer)) or episode_steps < 1:
       raise ValueError(f'episode_steps must be an integer >= 1, got '
                        f'{episode_steps!r}.')
-    if not phi_dot_max > 0:
-      raise ValueError(f'phi_dot_max must be > 0, got {phi_dot_max!r}.')
 
     self._snake = snake or snake_lib.Snake()
+    cfg = self._snake.config
+    if physics_timestep is None:
+      physics_timestep = cfg.physics_timestep
+    if phi_dot_max is None:
+      phi_dot_max = cfg.phi_dot_max
+    if not (isinstance(phi_dot_max, (int, float, np.number))
+            and np.isfinite(phi_dot_max) and phi_dot_max > 0):
+      raise ValueError(f'phi_dot_max must be > 0, got {phi_dot_max!r}.')
     self._arena = arena or arena_lib.Floor(timestep=physics_timestep)
-    self._arena.add_free_entity(self._snake)
+    frame = self._arena.attach(self._snake)
+    # The authors' root: free in the plane, may pitch and roll, with the
+    # armature and frictionloss every joint of their model has.
+    frame.add('joint', type='free', name='root', armature=cfg.joint_armature,
+              frictionloss=cfg.joint_frictionloss)
     self._fixed_target = target_velocity
     self._schedule = schedule
     self._schedule_mode = schedule_mode
@@ -154,18 +176,17 @@ class TrackVelocity(composer.Task):
       obs.enabled = True
     self._task_observables = collections.OrderedDict(
         target_velocity=observable.Generic(
-            lambda physics: np.array([self._target])))
-    self._task_observables['target_velocity'].enabled = True
+            lambda physics: np.array([self._target])),
+        heading_error=observable.Generic(self._heading_error))
+    for obs in self._task_observables.values():
+      obs.enabled = True
 
-    cfg = self._snake.config
     self._n_joints = cfg.n_joints
     self._torque_limit = cfg.torque_limit
     # P_hat per watt of total power: energy.normalised_power, precomputed
     # because the reward needs it every step.
     self._p_hat_per_watt = float(energy.normalised_power(
         1.0, self._n_joints, self._torque_limit, self._phi_dot_max))
-    self._ctrl_scale = (ACTION_TO_ANGLE if cfg.actuator == 'servo'
-                        else cfg.force_limit / ACTION_LIMIT)
     self._reset_step_state()
 
   # --- Properties researchers read ----------------------------------------
@@ -206,6 +227,16 @@ class TrackVelocity(composer.Task):
     return self._velocity
 
   @property
+  def last_head_progress(self) -> float:
+    """The authors' velocity of the last step: head approach to the target."""
+    return self._head_progress
+
+  @property
+  def target_point(self) -> np.ndarray:
+    """The authors' target point (x, y) in m, placed at the step's start."""
+    return self._target_point.copy()
+
+  @property
   def last_joint_power(self) -> np.ndarray:
     """Per-joint |tau dphi| averaged over the last step's substeps, W."""
     return self._joint_power.copy()
@@ -232,7 +263,9 @@ class TrackVelocity(composer.Task):
   def _reset_step_state(self) -> None:
     self._step = 0
     self._velocity = 0.0
+    self._head_progress = 0.0
     self._joint_power = np.zeros(self._n_joints)
+    self._target_point = np.array([kinematics.TARGET_DISTANCE, 0.0])
 
   def initialize_episode(self, physics, random_state):
     """Straight snake at rest at the origin, heading +x; picks v_t."""
@@ -247,33 +280,48 @@ class TrackVelocity(composer.Task):
     physics.bind(self._snake.wheel_joints).qpos = 0.0
     self._reset_step_state()
     self._bind_indices(physics)
+    self._place_target(physics.data)
 
   def _bind_indices(self, physics) -> None:
     """Caches raw indices: the per-step code reads MuJoCo arrays directly."""
-    self._dof = np.asarray(physics.bind(self._snake.joints).dofadr)
-    com = physics.bind(self._snake.mjcf_model.sensor.subtreecom[0])
+    snake = self._snake
+    self._dof = np.asarray(physics.bind(snake.joints).dofadr)
+    com = physics.bind(snake.mjcf_model.sensor.subtreecom[0])
     self._com_adr = slice(int(com.adr), int(com.adr) + 3)
-    self._head_id = int(physics.bind(self._snake.head_site).element_id)
-    self._tail_id = int(physics.bind(self._snake.tail_site).element_id)
+    self._head_id = int(physics.bind(snake.head_site).element_id)
+    self._tail_id = int(physics.bind(snake.tail_site).element_id)
+    self._centre_id = int(physics.bind(snake.head_centre_site).element_id)
+    self._camera_id = int(physics.bind(snake.camera_site).element_id)
+    self._root_id = int(physics.bind(snake.root_body).element_id)
     self._dof_power = np.zeros((0, physics.model.nv))  # (substeps, nv)
+
+  def _place_target(self, data) -> None:
+    """The authors' target point, 2 m ahead of the head root on x."""
+    self._target_point = kinematics.target_point(
+        data.xpos[self._root_id, :2])
+
+  def _heading_error(self, physics) -> np.ndarray:
+    if not hasattr(self, '_root_id'):  # observed once before any episode.
+      self._bind_indices(physics)
+    data = physics.data
+    error = kinematics.heading_error(
+        kinematics.yaw(data.xmat[self._root_id]),
+        data.site_xpos[self._camera_id, :2], self._target_point)
+    return np.array([error])
 
   def before_step(self, physics, action, random_state):
     """Validates and applies the action; notes where the step starts."""
     del random_state
-    action = np.asarray(action, dtype=np.float64)
-    if action.shape != (self._n_joints,):
-      raise ValueError(f'action must have shape ({self._n_joints},), got '
-                       f'{action.shape}.')
-    if not np.isfinite(action).all():
-      bad = ~np.isfinite(action)
-      raise ValueError(
-          f'action has non-finite entries at indices {np.flatnonzero(bad)}: '
-          f'{action[bad]}; the environment state is unchanged.')
-    action = np.minimum(np.maximum(action, -ACTION_LIMIT), ACTION_LIMIT)
+    action = _as_real_action(action, self._n_joints)
     data = physics.data
     self._start_com = data.sensordata[self._com_adr].copy()
-    self._heading = self._heading_of(data)
-    self._snake.apply_action(physics, action * self._ctrl_scale, None)
+    site_xpos = data.site_xpos
+    self._start_centre = site_xpos[self._centre_id, :2].copy()
+    self._heading = kinematics.heading(site_xpos[self._head_id],
+                                       site_xpos[self._tail_id])
+    self._place_target(data)
+    self._snake.apply_action(
+        physics, self._snake.config.action_to_ctrl(action), None)
 
   def run_substeps(self, physics, n_substeps: int) -> None:
     """Advances the physics by one control step, integrating joint power.
@@ -289,7 +337,7 @@ class TrackVelocity(composer.Task):
       control.PhysicsError: MuJoCo flagged an unstable state.
     """
     model, data = physics.model.ptr, physics.data.ptr
-    warnings_before = data.warning.number[_INSTABILITY_WARNINGS].copy()
+    warnings_before = data.warning.number[INSTABILITY_WARNINGS].copy()
     if self._dof_power.shape[0] != n_substeps:
       self._dof_power = np.zeros((n_substeps, model.nv))
     signed_power = self._dof_power
@@ -298,28 +346,25 @@ class TrackVelocity(composer.Task):
       mujoco.mj_step2(model, data)
       mujoco.mj_step1(model, data)
       np.multiply(qfrc_actuator, qvel, out=signed_power[i])
-    raised = data.warning.number[_INSTABILITY_WARNINGS] > warnings_before
+    raised = data.warning.number[INSTABILITY_WARNINGS] > warnings_before
     if raised.any():
       names = [mujoco.mjtWarning(int(w)).name
-               for w in _INSTABILITY_WARNINGS[raised]]
+               for w in INSTABILITY_WARNINGS[raised]]
       raise control.PhysicsError(
           f'MuJoCo reported {", ".join(names)} at t = {data.time:.3f} s')
-    self._joint_power = np.abs(signed_power[:, self._dof]).mean(axis=0)
+    self._joint_power = substep_mean_power(signed_power[:, self._dof])
 
   def after_step(self, physics, random_state):
-    """Computes the step's forward progress velocity."""
+    """Computes the step's forward progress and head-progress velocities."""
     del random_state
-    displacement = physics.data.sensordata[self._com_adr] - self._start_com
-    self._velocity = float(displacement[:2] @ self._heading) / (
-        self.control_timestep)
+    data = physics.data
+    dt = self.control_timestep
+    self._velocity = float(kinematics.progress_velocity(
+        self._start_com, data.sensordata[self._com_adr], self._heading, dt))
+    self._head_progress = float(kinematics.head_progress(
+        self._start_centre, data.site_xpos[self._centre_id, :2],
+        self._target_point, dt))
     self._step += 1
-
-  def _heading_of(self, data) -> np.ndarray:
-    """Horizontal unit vector from tail tip to head tip."""
-    site_xpos = data.site_xpos
-    chord = site_xpos[self._head_id, :2] - site_xpos[self._tail_id, :2]
-    norm = math.hypot(chord[0], chord[1])
-    return chord / norm if norm > 1e-9 else np.array([1.0, 0.0])
 
   def get_reward(self, physics):
     del physics
@@ -333,6 +378,34 @@ class TrackVelocity(composer.Task):
   def get_discount(self, physics):
     del physics
     return 1.0  # The episode only ends by time limit: never a failure.
+
+
+def substep_mean_power(signed_power: np.ndarray) -> np.ndarray:
+  """Per-joint power of a step: mean over substeps of |tau dphi|, W.
+
+  Args:
+    signed_power: tau * dphi after each substep, shape (..., substeps,
+      joints).
+  """
+  return np.abs(signed_power).mean(axis=-2)
+
+
+def _as_real_action(action, n_joints: int) -> np.ndarray:
+  """The action as a float64 vector; ValueError for a bad one."""
+  kind = np.asarray(action).dtype.kind
+  if kind not in 'biuf':
+    raise ValueError(f'action must be real numbers, got dtype '
+                     f'{np.asarray(action).dtype}.')
+  action = np.asarray(action, dtype=np.float64)
+  if action.shape != (n_joints,):
+    raise ValueError(f'action must have shape ({n_joints},), got '
+                     f'{action.shape}.')
+  if not np.isfinite(action).all():
+    bad = ~np.isfinite(action)
+    raise ValueError(
+        f'action has non-finite entries at indices {np.flatnonzero(bad)}: '
+        f'{action[bad]}; the environment state is unchanged.')
+  return action
 
 
 def _check_speed(name: str, value) -> None:
@@ -407,9 +480,15 @@ def track_velocity_torque(random=None, environment_kwargs=None, **task_kwargs):
                    environment_kwargs)
 
 
+SNAKE_KWARGS = frozenset(snake_lib.SnakeConfig.field_names()) | {'preset'}
+
+
 def _split_snake_kwargs(task_kwargs: dict) -> dict:
-  """Lets task_kwargs carry snake constants, e.g. {'wheel_damping': 0.002}."""
-  snake_fields = set(snake_lib.SnakeConfig.__dataclass_fields__)
+  """Lets task_kwargs carry a preset and snake constants on top of it.
+
+  E.g. {'preset': 'light', 'wheel_damping': 0.002}.
+  """
+  snake_fields = SNAKE_KWARGS
   snake_kwargs = {k: v for k, v in task_kwargs.items() if k in snake_fields}
   rest = {k: v for k, v in task_kwargs.items() if k not in snake_fields}
   if snake_kwargs:

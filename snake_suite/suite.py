@@ -46,8 +46,9 @@ def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
   Args:
     domain_name: A domain, e.g. 'snake'.
     task_name: A task of that domain, e.g. 'track_velocity'.
-    task_kwargs: Keyword arguments of the task (see `TrackVelocity`) and of
-      the snake (see `SnakeConfig`). A `random` entry seeds the environment:
+    task_kwargs: Keyword arguments of the task (see `TrackVelocity`), a snake
+      `preset` ('bing2019', the default, or 'light') and snake constants on
+      top of it (see `SnakeConfig`). A `random` entry seeds the environment:
       an int, a `numpy.random.RandomState`, or None for a random seed.
     environment_kwargs: Keyword arguments of `composer.Environment`.
 
@@ -75,7 +76,7 @@ def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
 def _check_kwargs(task_kwargs: dict) -> None:
   """Names the unknown keys before any model is built."""
   valid = set(inspect.signature(snake.TrackVelocity.__init__).parameters)
-  valid |= set(snake.snake_lib.SnakeConfig.__dataclass_fields__)
+  valid |= set(snake.SNAKE_KWARGS)
   valid -= {'self'}
   unknown = set(task_kwargs) - valid
   if unknown:

@@ -16,8 +16,11 @@ def test_grid_table_is_the_full_table1_grid():
   for name, column in gait.PARAMETER_COLUMNS.items():
     np.testing.assert_allclose(sorted(grid[column].unique()),
                                gait.TABLE1_VALUES[name])
+  assert (grid.convention == 'authors').all()
   meta = baselines.baseline_metadata()
   assert meta['grid']['n_sets'] == 6480
+  assert meta['grid']['wall_s_total'] > 0
+  assert meta['grid']['invocations'][-1]['load_average_at_end']
   assert meta['grid']['n_diverged'] == int(grid.diverged.sum())
   assert (grid.steps == 1000).all() and (grid.skip == 200).all()
 
@@ -27,8 +30,11 @@ def test_bayesopt_tables_hold_every_evaluation_and_the_best():
   best = baselines.load_baseline_table('bayesopt_best')
   settings = baselines.baseline_metadata()['bayesopt']['settings']
   per_study = settings['n_startup'] + settings['n_guided']
-  assert rows.groupby('study').size().tolist() == [per_study] * 12
-  assert len(best) == 12
+  assert rows.groupby('band').size().tolist() == [per_study] * 12
+  assert len(best) == 12 and best.band.tolist() == list(range(12))
+  assert settings['convention'] == 'authors'
+  assert settings['model_sha256'] == baselines.baseline_metadata()['grid'][
+      'settings']['model_sha256']
   for _, row in best.iterrows():
     assert row.objective_value == rows[rows.study == row.study
                                        ].objective_value.min()

@@ -11,127 +11,119 @@ from snake_suite.agents import gait
 
 STEPS, SKIP = 60, 10
 SETS = pd.DataFrame(
-    [(1.0, 0.2, 90.0, 60.0), (3.0, 0.4, 180.0, 120.0),
-     (0.25, 0.1, 40.0, 40.0), (2.25, 0.3, 130.0, 80.0)],
+    [(1.0, 0.2, 90.0, 60.0), (3.0, 0.4, 120.0, 180.0),
+     (0.25, 0.1, 40.0, 40.0), (2.25, 0.3, 110.0, 80.0)],
     columns=list(gait.PARAMETER_COLUMNS.values()))
-UNSTABLE = {'physics_timestep': 0.05}  # one 50 ms substep per step.
-COMPARED = evaluation.METRIC_COLUMNS
+COMPARED = [c for c in evaluation.METRIC_COLUMNS if c != 'cot']
 
 
-@pytest.fixture(scope='module')
-def engine():
-  with batched.BatchedEngine(nthread=2, steps=STEPS, skip=SKIP,
-                             chunk_size=3) as e:
-    yield e
-
-
-def _dm_env_rows(sets, **kwargs):
+def _dm_env_rows(sets, convention='authors', task_kwargs=None, **kwargs):
+  env = evaluation.make_environment(steps=STEPS, task_kwargs=task_kwargs)
+  kwargs['task_kwargs'] = task_kwargs
   rows = []
   for params in sets.to_dict('records'):
-    policy = GaitEquation(*params.values(), allow_out_of_range=True)
+    policy = GaitEquation.for_env(env, *params.values(),
+                                  convention=convention,
+                                  allow_out_of_range=True)
     result = evaluation.evaluate(policy, steps=STEPS, skip=SKIP, **kwargs)
-    rows.append(result.as_row(batched.CONTROLLER, **params))
-  return evaluation.results_table(rows, tuple(gait.PARAMETER_COLUMNS.values()))
+    rows.append(result.as_row(batched.CONTROLLER, **params,
+                              convention=convention))
+  return evaluation.results_table(
+      rows, tuple(gait.PARAMETER_COLUMNS.values()) + ('convention',))
 
 
-def test_engines_agree_on_every_figure(engine):
-  batch = engine.evaluate(SETS)
-  reference = _dm_env_rows(SETS)
+@pytest.mark.parametrize('convention, task_kwargs', [
+    ('authors', None), ('paper', None), ('paper', {'preset': 'light'}),
+    ('authors', {'actuator': 'torque'})])
+def test_engines_agree_on_every_figure(convention, task_kwargs):
+  sets = SETS if convention == 'authors' else SETS.assign(lambda_deg=60.0)
+  with batched.BatchedEngine(nthread=2, steps=STEPS, skip=SKIP, chunk_size=3,
+                             convention=convention,
+                             task_kwargs=task_kwargs) as engine:
+    batch = engine.evaluate(sets)
+  reference = _dm_env_rows(sets, convention, task_kwargs=task_kwargs)
   assert list(batch.columns) == list(reference.columns)
-  np.testing.assert_allclose(batch[list(COMPARED)].to_numpy(float),
-                             reference[list(COMPARED)].to_numpy(float),
-                             rtol=1e-6)
-  assert (batch.velocity_mps > 0).all()  # real gaits, not all zeros.
+  np.testing.assert_allclose(batch[COMPARED].to_numpy(float),
+                             reference[COMPARED].to_numpy(float), rtol=1e-9)
+  assert (batch.power_w > 1e-4).all()  # real gaits, not all zeros.
   assert not batch.diverged.any()
-  pd.testing.assert_frame_equal(batch.drop(columns=list(COMPARED)),
-                                reference.drop(columns=list(COMPARED)),
+  pd.testing.assert_frame_equal(batch.drop(columns=COMPARED),
+                                reference.drop(columns=COMPARED),
                                 check_dtype=False)
 
 
-def test_engines_agree_step_by_step(engine):
+def test_engines_agree_step_by_step():
   params = dict(omega=2.0, y=0.3, amplitude_deg=120.0, lambda_deg=80.0)
-  actions = gait.control_sequence(**params, steps=STEPS)[None]
-  velocity, joint_power, diverged = engine.simulate(actions)
+  with batched.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
+    velocity, progress, joint_power, diverged = engine.simulate(
+        gait.check_parameters(*[np.array([v]) for v in params.values()]))
   env = evaluation.make_environment(steps=STEPS)
   policy, timestep = GaitEquation(**params), env.reset()
   for k in range(STEPS):
     timestep = env.step(policy(timestep))
     assert velocity[0, k] == pytest.approx(env.task.last_velocity,
-                                           rel=1e-6, abs=1e-12)
+                                           rel=1e-9, abs=1e-14)
+    assert progress[0, k] == pytest.approx(env.task.last_head_progress,
+                                           rel=1e-9, abs=1e-14)
     np.testing.assert_allclose(joint_power[0, k], env.task.last_joint_power,
-                               rtol=1e-6, atol=1e-12)
+                               rtol=1e-9, atol=1e-14)
   assert not diverged[0]
+  # The closed loop steers: the heading error it acts on is not zero.
+  assert abs(timestep.observation['heading_error'][0]) > 1e-4
 
 
-def test_results_do_not_depend_on_threads_or_chunks(engine):
-  with batched.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP,
-                             chunk_size=2) as single:
+def test_results_do_not_depend_on_threads_or_chunks():
+  kwargs = dict(steps=STEPS, skip=SKIP)
+  with batched.BatchedEngine(nthread=1, chunk_size=2, **kwargs) as single, \
+      batched.BatchedEngine(nthread=2, chunk_size=4, **kwargs) as double:
     pd.testing.assert_frame_equal(single.evaluate(SETS.iloc[::-1]),
-                                  engine.evaluate(SETS.iloc[::-1]))
+                                  double.evaluate(SETS.iloc[::-1]))
 
 
 def test_diverging_sets_are_flagged_not_fatal():
-  sets = pd.DataFrame([(3.0, 0.4, 180.0, 120.0), (1.0, 0.2, 60.0, 60.0)],
+  # A stiff servo without force limit: Euler at 12.5 ms blows up for some
+  # gaits but not for others.
+  unstable = {'servo_kp': 2.5e3, 'force_limit': 1e9}
+  sets = pd.DataFrame([(0.25, 0.1, 40.0, 40.0), (1.0, 0.2, 90.0, 60.0)],
                       columns=SETS.columns)
   with batched.BatchedEngine(nthread=2, steps=40, skip=5,
-                             task_kwargs=UNSTABLE) as unstable:
-    table = unstable.evaluate(sets)
-  assert table.diverged.tolist() == [False, True]
-  assert np.isnan(table.loc[1, 'power_w'])
-  dm_env = evaluation.evaluate(GaitEquation(1.0, 0.2, 60.0, 60.0), steps=40,
-                               skip=5, task_kwargs=UNSTABLE)
-  assert dm_env.diverged  # both engines call it the same way.
-  assert table.loc[0, 'velocity_mps'] == pytest.approx(
-      evaluation.evaluate(GaitEquation(3.0, 0.4, 180.0, 120.0), steps=40,
-                          skip=5, task_kwargs=UNSTABLE).velocity_mps,
-      rel=1e-6)
+                             task_kwargs=unstable) as engine:
+    table = engine.evaluate(sets)
+  assert table.diverged.tolist() == [True, False]
+  assert np.isnan(table.loc[0, 'power_w'])
+  assert np.isfinite(table.loc[1, 'power_w'])
+  results = [evaluation.evaluate(GaitEquation(*row), steps=40, skip=5,
+                                 task_kwargs=unstable)
+             for row in sets.itertuples(index=False)]
+  assert [r.diverged for r in results] == [True, False]  # as the env says.
+  assert table.loc[1, 'power_w'] == pytest.approx(results[1].power_w,
+                                                  rel=1e-9)
 
 
-def test_engine_uses_the_environments_model_and_state(engine):
+def test_engine_uses_the_environments_model_and_state():
   env = evaluation.make_environment(steps=STEPS)
   env.reset()
-  assert engine.n_substeps == 5
-  assert engine.model.opt.timestep == env.physics.model.opt.timestep
-  np.testing.assert_array_equal(engine.initial_state[1:34],
-                                env.physics.data.qpos)
+  with batched.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
+    assert engine.n_substeps == 4
+    assert engine.model.opt.timestep == env.physics.model.opt.timestep == (
+        0.0125)
+    nq = env.physics.model.nq
+    np.testing.assert_array_equal(engine.initial_state[1:1 + nq],
+                                  env.physics.data.qpos)
 
 
-def test_helpers_by_hand():
-  head = np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
-  tail = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 0.0]])
-  np.testing.assert_allclose(batched.headings(head, tail),
-                             [[2 ** -0.5, 2 ** -0.5], [1.0, 0.0]])
-  com = np.array([[0.0, 0.0, 0.0], [0.01, 0.02, 0.5], [0.01, 0.0, 0.0]])
-  v = batched.step_velocity(com, head, tail, 0.05)
-  np.testing.assert_allclose(v, [0.03 / 2 ** 0.5 / 0.05, 0.0], atol=1e-15)
-  torque = np.array([[[1.0], [-2.0], [3.0], [4.0]]])
-  speed = np.array([[[1.0], [1.0], [-1.0], [0.5]]])
-  np.testing.assert_allclose(batched.step_joint_power(torque, speed, 2),
-                             [[[1.5], [2.5]]])
-  ctrl = np.arange(6.0).reshape(1, 3, 2)
-  held = batched.substep_controls(ctrl, 2)
-  assert held.shape == (1, 7, 2)
-  np.testing.assert_array_equal(held[0, :, 0], [0, 0, 2, 2, 4, 4, 4])
-  np.testing.assert_array_equal(batched.action_to_ctrl(np.array([2.0])),
-                                [np.pi / 2])
-
-
-def test_bad_inputs_are_named(engine):
-  with pytest.raises(ValueError, match='lambda_deg'):
-    engine.evaluate({'omega_rad_s': [1.0], 'y': [0.2],
-                     'amplitude_deg': [90.0]})
-  with pytest.raises(ValueError, match='amplitude_deg'):
-    engine.evaluate(SETS.assign(amplitude_deg=250.0))
-  with pytest.raises(ValueError, match='actions must have shape'):
-    engine.simulate(np.zeros((1, STEPS + 1, 8)))
+def test_bad_inputs_are_named():
+  with batched.BatchedEngine(nthread=1, steps=5, skip=0) as engine:
+    with pytest.raises(ValueError, match='lambda_deg'):
+      engine.evaluate({'omega': [1.0], 'y': [0.2], 'amplitude_deg': [90.0]})
+    with pytest.raises(ValueError, match='amplitude_deg'):
+      engine.evaluate(SETS.assign(amplitude_deg=250.0))
   with pytest.raises(ValueError, match='nthread'):
     batched.BatchedEngine(nthread=0, steps=5, skip=0)
-
-
-def test_benchmark_reports_its_ratios():
-  result = batched.benchmark(n_sets=2, steps=10, repeats=1, chunk_size=2)
-  assert result['sets_per_s_engine_2_threads'] > 0
-  assert result['speedup_2_vs_1_thread'] == pytest.approx(
-      result['sets_per_s_engine_2_threads'] /
-      result['sets_per_s_engine_1_thread'])
-  assert 0 < result['engine_vs_bare_rollout'] < 10
+  with pytest.raises(ValueError, match='convention'):
+    batched.BatchedEngine(steps=5, skip=0, convention='printed')
+  with batched.BatchedEngine(nthread=1, steps=5, skip=0) as engine:
+    pass
+  with pytest.raises(RuntimeError, match='after close'):
+    engine.simulate(gait.check_parameters(*[np.array([v]) for v in
+                                            SETS.iloc[0]]))

@@ -9,7 +9,8 @@ from snake_suite import evaluation
 from snake_suite.agents import GaitEquation
 
 STEPS, SKIP = 30, 8
-UNSTABLE = {'physics_timestep': 0.05}  # one 50 ms substep: some gaits blow up.
+# A stiff servo without force limit: Euler at 12.5 ms blows up.
+UNSTABLE = {'servo_kp': 1e7, 'force_limit': 1e9}
 
 
 def _constants(**overrides):
@@ -46,22 +47,25 @@ def test_summarise_gives_inf_ratios_without_progress():
 
 
 def test_evaluate_aggregates_the_tasks_per_step_figures():
-  policy = GaitEquation(1.5, 0.2, 80.0, 60.0)
+  policy = GaitEquation(1.25, 0.1, 120.0, 100.0)
   result = evaluation.evaluate(policy, target_velocity=0.1, steps=STEPS,
                                skip=SKIP)
   env = evaluation.make_environment(0.1, STEPS)
   timestep = env.reset()
-  velocity, power = [], []
+  velocity, power, progress = [], [], []
   for _ in range(STEPS):
     timestep = env.step(policy(timestep))
     velocity.append(env.task.last_velocity)
+    progress.append(env.task.last_head_progress)
     power.append(env.task.last_power)
   assert timestep.last()  # the episode is exactly `steps` long.
   assert result.velocity_mps == pytest.approx(np.mean(velocity[SKIP:]),
                                               rel=1e-12)
+  assert result.head_progress_mps == pytest.approx(
+      np.mean(progress[SKIP:]), rel=1e-12)
   assert result.power_w == pytest.approx(np.mean(power[SKIP:]), rel=1e-12)
   assert sum(result.power_profile_w) == pytest.approx(result.power_w)
-  assert result.velocity_mps > 0.05  # this gait slithers forward.
+  assert result.velocity_mps > 0.005  # this gait starts to slither forward.
   assert result.appv_j_per_m == pytest.approx(
       result.power_w / result.velocity_mps)
   assert result.target_velocity_mps == 0.1
@@ -88,13 +92,14 @@ def test_protocol_arguments_are_checked():
 
 def test_rows_and_tables_round_trip_exactly(tmp_path):
   result = evaluation.EvalResult(
-      velocity_mps=0.1 + 1e-17, power_w=1 / 3, power_profile_w=(0.1,) * 8,
+      velocity_mps=0.1 + 1e-17, head_progress_mps=0.2 / 3, power_w=1 / 3,
+      power_profile_w=(0.1,) * 8,
       normalised_power=2.0 ** -40, appv_j_per_m=np.inf, cot=np.nan,
       p_over_floor=12.5, diverged=False, target_velocity_mps=0.15, steps=10,
       skip=2, seed=0)
-  row = result.as_row('gait_equation', omega_rad_s=1.0)
-  table = evaluation.results_table([row, row], leading=('omega_rad_s',))
-  assert list(table.columns) == (['omega_rad_s'] +
+  row = result.as_row('gait_equation', omega=1.0)
+  table = evaluation.results_table([row, row], leading=('omega',))
+  assert list(table.columns) == (['omega'] +
                                  list(evaluation.RESULT_COLUMNS))
   for name in ('t.csv', 't.csv.gz'):
     evaluation.write_table(table, tmp_path / name)

@@ -89,3 +89,14 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
 def test_evaluate_unknown_policy_file_is_a_clear_error(tmp_path):
   with pytest.raises(FileNotFoundError, match='no PPO checkpoint'):
     ppo_eval.load(str(tmp_path / 'missing.pt'))
+
+
+def test_evaluation_workers_give_the_same_rows(policy_path):
+  policy = ppo.load_policy(policy_path)
+  kwargs = dict(targets=(0.05, 0.1, 0.15), steps=30, skip=5)
+  one = ppo_eval.evaluate_policy(policy, 'p', workers=1, **kwargs)
+  two = ppo_eval.evaluate_policy(policy, 'p', workers=2, **kwargs)
+  pd.testing.assert_frame_equal(one, two)
+  assert one.target_velocity_mps.tolist() == [0.05, 0.1, 0.15]
+  with pytest.raises(ValueError, match='workers'):
+    ppo_eval.evaluate_policy(policy, 'p', workers=0, **kwargs)

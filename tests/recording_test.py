@@ -101,8 +101,10 @@ def test_body_count_and_geometry(recorded):
   half = contents.static['world/snake/module_2'].column(
       'Boxes3D:half_sizes').to_pylist()[0][0]
   c = snake.config
-  np.testing.assert_allclose(half, [c.module_length / 2, c.module_width / 2,
-                                    c.module_height / 2], rtol=1e-6)
+  np.testing.assert_allclose(half, c.body_half_size, rtol=1e-6)
+  centre = contents.static['world/snake/module_2'].column(
+      'Boxes3D:centers').to_pylist()[0][0]
+  np.testing.assert_allclose(centre, [-c.body_offset, 0, 0], rtol=1e-6)
   assert 'ViewCoordinates:xyz' in contents.static['world'].column_names
   for path in ('world/floor', 'world/snake/module_0/head'):
     assert path in contents.static

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite import cli, recording, reproduce
+from snake_suite import cli, evaluation, recording, reproduce
 
 
 def test_comparison_interpolates_the_envelope_at_the_ppo_speed():
@@ -53,3 +53,16 @@ def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys):
   assert cli.main(argv) == 0
   pd.testing.assert_frame_equal(pd.read_csv(out / 'comparison.csv'),
                                 comparison)
+
+
+def test_shipped_artefacts_belong_to_the_default_robot(monkeypatch):
+  from snake_suite import reproduce
+  from snake_suite.agents import ppo
+  current = reproduce.check_shipped_model()
+  assert current == evaluation.model_fingerprint(
+      evaluation.make_environment())
+  monkeypatch.setattr(ppo, 'pretrained_metadata',
+                      lambda: {'model_sha256': 'f00'})
+  with pytest.raises(ValueError, match='shipped PPO policy was made on '
+                     'another robot'):
+    reproduce.check_shipped_model()

@@ -36,12 +36,13 @@ def uninterrupted(tmp_path_factory):
   return out, table
 
 
-def test_table1_grid_is_the_papers():
+def test_table1_grid_is_the_authors():
   grid = search.parameter_grid()
   assert len(grid) == 6480
   columns = list(gait.PARAMETER_COLUMNS.values())
   assert not grid.duplicated(columns).any()
-  assert grid.omega_rad_s.is_monotonic_increasing  # omega varies slowest.
+  assert grid.omega.is_monotonic_increasing  # omega varies slowest.
+  assert grid.lambda_deg.max() == 180 and grid.amplitude_deg.max() == 120
   np.testing.assert_array_equal(grid.grid_index, np.arange(6480))
 
 
@@ -141,7 +142,7 @@ def test_ray_executor_matches_local(uninterrupted, tmp_path):
 
 # --- Bayesian optimisation ---------------------------------------------------
 
-BO_KW = dict(omegas=(1.0, 2.0), n_startup=3, n_guided=2, steps=STEPS,
+BO_KW = dict(bands=(4, 8), n_startup=3, n_guided=2, steps=STEPS,
              skip=SKIP, progress=False)
 
 
@@ -157,14 +158,15 @@ def test_bayesopt_records_every_evaluation(bo_uninterrupted):
   assert table.groupby('study').size().tolist() == [5, 5]
   assert table.phase.tolist().count('startup') == 6
   assert set(table.columns) >= set(evaluation.RESULT_COLUMNS)
-  for name, (lo, hi) in gait.TABLE1_RANGES.items():
-    if name != 'omega':
-      column = table[gait.PARAMETER_COLUMNS[name]]
-      assert column.between(lo, hi).all()
-  np.testing.assert_allclose(
-      table.objective_value, np.minimum(table.appv_j_per_m, 1e3))
+  for band, rows in table.groupby('band'):
+    for name, (lo, hi) in bayesopt.band_bounds(band, 'authors').items():
+      assert rows[gait.PARAMETER_COLUMNS[name]].between(lo, hi).all(), name
+  assert table.omega[table.band == 4].between(1.0, 1.25).all()
+  moving = table.velocity_mps >= bayesopt.MIN_PROGRESS_MPS
+  np.testing.assert_allclose(table.objective_value[moving],
+                             table.appv_j_per_m[moving])
   best = bayesopt.best_per_study(table)
-  assert best.omega_rad_s.tolist() == [1.0, 2.0]
+  assert best.band.tolist() == [4, 8]
   for _, row in best.iterrows():
     assert row.objective_value == table[
         table.study == row.study].objective_value.min()
@@ -214,3 +216,18 @@ def test_objective_penalises_gaits_that_do_not_progress():
                                   'appv') == bayesopt.PENALTY['appv']
   with pytest.raises(ValueError, match='objective'):
     bayesopt.bayesopt('/nonexistent', objective='speed')
+  with pytest.raises(ValueError, match='omega band'):
+    bayesopt.bayesopt('/nonexistent', bands=(12,))
+  with pytest.raises(ValueError, match='repeat'):
+    bayesopt.bayesopt('/nonexistent', bands=(3, 3))
+
+
+def test_velocity_objective_is_the_authors_maximised_head_progress(tmp_path):
+  row = {'head_progress_mps': 0.12, 'velocity_mps': 0.1, 'diverged': False}
+  assert bayesopt.objective_value(row, 'velocity') == 0.12
+  assert bayesopt.objective_value({**row, 'diverged': True}, 'velocity') == 0
+  assert bayesopt.study_value(0.12, 'velocity') == -0.12
+  table = bayesopt.bayesopt(str(tmp_path), **{**BO_KW, 'bands': (4,),
+                                              'objective': 'velocity'})
+  best = bayesopt.best_per_study(table)
+  assert best.objective_value.iloc[0] == table.head_progress_mps.max()

@@ -15,7 +15,8 @@ SHORT = {'episode_steps': 8}
 def test_short_episode_matches_specs(domain, task):
   env = suite.load(domain, task, task_kwargs={**SHORT, 'random': 1})
   obs_spec = env.observation_spec()
-  assert set(obs_spec) == set(snake_task.OBSERVATION_KEYS)
+  assert set(obs_spec) == set(snake_task.OBSERVATION_KEYS) | {
+      'heading_error'}
   policy = random_policy(env.action_spec())
   timestep = env.reset()
   steps = 0
@@ -44,7 +45,9 @@ def test_paper_dimensions(env):
   sizes = {k: v.shape for k, v in env.observation_spec().items()}
   assert sizes == {'snake/joints_pos': (8,), 'snake/joints_vel': (8,),
                    'snake/head_velocity': (1,), 'snake/joints_torque': (8,),
-                   'target_velocity': (1,)}
+                   'target_velocity': (1,), 'heading_error': (1,)}
+  # The paper's 26 values are the flattened OBSERVATION_KEYS.
+  assert sum(np.prod(sizes[k]) for k in snake_task.OBSERVATION_KEYS) == 26
   assert suite.BENCHMARKING and set(suite.BENCHMARKING) <= set(suite.ALL_TASKS)
 
 
@@ -126,10 +129,26 @@ def test_target_velocity_can_change_mid_episode(env):
 
 def test_actions_are_clipped_and_scaled(env):
   env.reset()
+  # The authors' robot: the action is the position servo's ctrl.
   env.step(np.array([3.0, -3.0, 1.5, -0.75, 0, 0, 0, 0]))
   ctrl = env.physics.bind(env.task.snake.actuators).ctrl
+  np.testing.assert_allclose(ctrl[:4], [1.5, -1.5, 1.5, -0.75], rtol=1e-12)
+  # The light preset: the paper's text, +-1.5 -> +-90 deg joint targets.
+  light = suite.load('snake', 'track_velocity',
+                     task_kwargs={'preset': 'light', 'random': 0})
+  light.reset()
+  light.step(np.array([3.0, -3.0, 1.5, -0.75, 0, 0, 0, 0]))
+  ctrl = light.physics.bind(light.task.snake.actuators).ctrl
   np.testing.assert_allclose(
       ctrl[:4], np.deg2rad([90, -90, 90, -45]), rtol=1e-12)
+  # Torque motors: +-1.5 -> +-20 N.
+  torque = suite.load('snake', 'track_velocity_torque',
+                      task_kwargs={'random': 0})
+  torque.reset()
+  torque.step(np.array([3.0, -0.75, 0, 0, 0, 0, 0, 0]))
+  ctrl = torque.physics.bind(torque.task.snake.actuators).ctrl
+  np.testing.assert_allclose(ctrl[:2], [20.0, -10.0], rtol=1e-12)
+  assert torque.action_spec().name.startswith('motor_1')
 
 
 def test_non_finite_action_is_refused_and_env_stays_usable(env):
@@ -155,10 +174,28 @@ def test_diverging_simulation_raises_a_clear_error(env):
   assert env.reset().first()
 
 
+@pytest.mark.parametrize('preset', ['bing2019', 'light'])
+def test_a_diverging_override_raises_never_returns_nan(preset):
+  # A servo far too stiff for the timestep, without force limit.
+  env = suite.load('snake', 'track_velocity', task_kwargs={
+      'preset': preset, 'servo_kp': 1e7, 'force_limit': 1e9, 'random': 0})
+  timestep = env.reset()
+  with pytest.raises(snake_task.SimulationDivergedError, match='diverged'):
+    for k in range(200):
+      timestep = env.step(np.full(8, 1.5 if k % 2 else -1.5))
+      for value in timestep.observation.values():
+        assert np.isfinite(value).all()
+
+
 def test_shaking_in_place_earns_no_velocity_reward():
-  """All joints bend in phase: the head swings at ~v_t, the body stays put."""
+  """All joints bend in phase: the head swings at ~v_t, the body stays put.
+
+  On the light preset, whose stiff servos make the head swing fast (the
+  authors' softer robot barely moves its head this way).
+  """
   env = suite.load('snake', 'track_velocity',
-                   task_kwargs={'target_velocity': 0.15, 'random': 0})
+                   task_kwargs={'target_velocity': 0.15, 'random': 0,
+                                'preset': 'light'})
   env.reset()
   previous = env.physics.named.data.site_xpos['snake/head'].copy()
   head_rewards, velocity_rewards = [], []
@@ -198,7 +235,7 @@ def test_reward_uses_the_step_velocity_and_power(env):
 
 
 def test_step_power_integrates_every_substep(env):
-  """The step's power is the mean over its five substeps, not a sample.
+  """The step's power is the mean over its four substeps, not a sample.
 
   Replays the step with plain mj_step on a copy of the state and recomputes
   |qfrc_actuator * qvel| after every substep.
@@ -213,9 +250,9 @@ def test_step_power_integrates_every_substep(env):
   dof = env.physics.bind(env.task.snake.joints).dofadr
   action = np.array([1.0, -1.0, 0.5, 0.2, -0.3, 1.2, -1.5, 0.0])
   env.step(action)
-  data.ctrl[:] = action * snake_task.ACTION_TO_ANGLE
+  data.ctrl[:] = env.task.snake.config.action_to_ctrl(action)
   samples = []
-  for _ in range(5):
+  for _ in range(4):
     mujoco.mj_step(model, data)
     samples.append(np.abs(data.qfrc_actuator[dof] * data.qvel[dof]))
   np.testing.assert_allclose(env.task.last_joint_power,
