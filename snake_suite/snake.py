@@ -329,9 +329,9 @@ class TrackVelocity(composer.Task):
     This is the hot loop of every environment step, so it runs in plain
     MuJoCo calls rather than through composer's per-substep hooks (this
     task and its entities have none). It keeps dm_control's stepping order
-    (mj_step2 then mj_step1, so positions are current after each substep);
-    after each substep |qfrc_actuator * qvel| accumulates over all dofs
-    (only the actuated joints carry actuator force).
+    (mj_step2 then mj_step1, so positions are current after the step);
+    after each substep's integration |qfrc_actuator * qvel| is taken over
+    all dofs (only the actuated joints carry actuator force).
 
     Raises:
       control.PhysicsError: MuJoCo flagged an unstable state.
@@ -342,10 +342,14 @@ class TrackVelocity(composer.Task):
       self._dof_power = np.zeros((n_substeps, model.nv))
     signed_power = self._dof_power
     qfrc_actuator, qvel = data.qfrc_actuator, data.qvel
-    for i in range(n_substeps):
-      mujoco.mj_step2(model, data)
-      mujoco.mj_step1(model, data)
+    # step2 then step1 per substep, written as step2, mj_step x (n - 1),
+    # step1 (mj_step is step1 + step2): the same calls, fewer of them.
+    mujoco.mj_step2(model, data)
+    np.multiply(qfrc_actuator, qvel, out=signed_power[0])
+    for i in range(1, n_substeps):
+      mujoco.mj_step(model, data)
       np.multiply(qfrc_actuator, qvel, out=signed_power[i])
+    mujoco.mj_step1(model, data)
     raised = data.warning.number[INSTABILITY_WARNINGS] > warnings_before
     if raised.any():
       names = [mujoco.mjtWarning(int(w)).name
