@@ -24,7 +24,6 @@ closed-loop gait steers with; it is not part of the paper's 26 values.
 from __future__ import annotations
 
 import collections
-import math
 from typing import Sequence
 
 import dm_env
