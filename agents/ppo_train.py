@@ -34,6 +34,7 @@ import tqdm
 from snake_suite import snake
 from snake_suite.agents import ppo
 from snake_suite.agents import rollout_workers
+from snake_suite.agents import search
 
 CHECKPOINT = 'checkpoint.pt'
 LOG_CSV = 'log.csv'
@@ -426,17 +427,11 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
   plot_learning_curve(trainer.log, out_dir / CURVE_PNG)
   summary = {'command': command, 'log_summary': log_summary(trainer.log),
              # Which robot it learned on, and what the run cost.
-             'model_sha256': _model_sha256(config),
+             'model_sha256': search.model_sha256(config.episode_steps,
+                                                 config.seed, None),
              'load_average_at_end': list(os.getloadavg())}
   ppo.export_policy(trainer.state_dict(), out_dir, summary)
   return trainer
-
-
-def _model_sha256(config: ppo.PPOConfig) -> str:
-  """Fingerprint of the robot the run trained on (`evaluation`'s)."""
-  from snake_suite import evaluation  # pylint: disable=g-import-not-at-top
-  env = evaluation.make_environment(steps=config.episode_steps)
-  return evaluation.model_fingerprint(env)
 
 
 # --- CLI ------------------------------------------------------------------

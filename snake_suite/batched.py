@@ -247,16 +247,7 @@ class BatchedEngine:
           continue
         data = datas[b]
         data.ctrl[:] = ctrl[b]  # actuators are the snake's, in joint order.
-        qfrc, qvel, out = data.qfrc_actuator, data.qvel, signed[b]
-        # dm_control's order, step2 then step1 per substep, written as
-        # step2, (step1 + step2 = mj_step) x (n - 1), step1: the same calls
-        # in the same order, with fewer round trips through the GIL.
-        mujoco.mj_step2(model, data)
-        np.multiply(qfrc, qvel, out=out[0])
-        for i in range(1, n_sub):
-          mujoco.mj_step(model, data)
-          np.multiply(qfrc, qvel, out=out[i])
-        mujoco.mj_step1(model, data)
+        snake_task.step_substeps(model, data, signed[b])
         gather(b, data)
 
     slices = [range(lo, hi) for lo, hi in _split(batch, self._nthread)]

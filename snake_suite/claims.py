@@ -38,7 +38,6 @@ BO_BANDS_NEEDED = 10
 PAPER_SAVING = (35.0, 65.0)  # percent at 0.15 m/s.
 STANDSTILL_RAD_S = 0.2  # |dphi| below this counts as a joint at rest.
 GAIT_TYPE_VELOCITIES = (0.05, 0.25)
-PROFILE_VELOCITY = 0.25
 
 
 @dataclasses.dataclass(frozen=True)

@@ -339,16 +339,8 @@ class TrackVelocity(composer.Task):
     warnings_before = data.warning.number[INSTABILITY_WARNINGS].copy()
     if self._dof_power.shape[0] != n_substeps:
       self._dof_power = np.zeros((n_substeps, model.nv))
+    step_substeps(model, data, self._dof_power)
     signed_power = self._dof_power
-    qfrc_actuator, qvel = data.qfrc_actuator, data.qvel
-    # step2 then step1 per substep, written as step2, mj_step x (n - 1),
-    # step1 (mj_step is step1 + step2): the same calls, fewer of them.
-    mujoco.mj_step2(model, data)
-    np.multiply(qfrc_actuator, qvel, out=signed_power[0])
-    for i in range(1, n_substeps):
-      mujoco.mj_step(model, data)
-      np.multiply(qfrc_actuator, qvel, out=signed_power[i])
-    mujoco.mj_step1(model, data)
     raised = data.warning.number[INSTABILITY_WARNINGS] > warnings_before
     if raised.any():
       names = [mujoco.mjtWarning(int(w)).name
@@ -381,6 +373,25 @@ class TrackVelocity(composer.Task):
   def get_discount(self, physics):
     del physics
     return 1.0  # The episode only ends by time limit: never a failure.
+
+
+def step_substeps(model, data, signed_power: np.ndarray) -> None:
+  """One control step of `len(signed_power)` physics substeps, in place.
+
+  dm_control's order is mj_step2 then mj_step1 per substep (positions are
+  current after the step); it runs here as step2, mj_step x (n - 1), step1,
+  the same calls in the same order (mj_step is step1 + step2) with fewer
+  round trips through Python and the GIL. After each substep's integration
+  signed_power[i] = qfrc_actuator * qvel over all dofs. The task and the
+  batched engine both step with this function.
+  """
+  qfrc_actuator, qvel = data.qfrc_actuator, data.qvel
+  mujoco.mj_step2(model, data)
+  np.multiply(qfrc_actuator, qvel, out=signed_power[0])
+  for i in range(1, len(signed_power)):
+    mujoco.mj_step(model, data)
+    np.multiply(qfrc_actuator, qvel, out=signed_power[i])
+  mujoco.mj_step1(model, data)
 
 
 def substep_mean_power(signed_power: np.ndarray) -> np.ndarray:
