@@ -16,11 +16,16 @@ setup(
     long_description=open('README.md', encoding='utf-8').read(),
     long_description_content_type='text/markdown',
     python_requires='>=3.11',
-    packages=['snake_suite', 'snake_suite.models', 'snake_suite.agents'],
+    packages=['snake_suite', 'snake_suite.models', 'snake_suite.agents',
+              'snake_suite.agents.ppo', 'snake_suite.physics',
+              'snake_suite.tasks', 'snake_suite.protocol',
+              'snake_suite.wrappers', 'snake_suite.reporting',
+              'snake_suite.benchmarks', 'snake_suite.cli'],
     package_dir={
         'snake_suite': 'snake_suite',
         'snake_suite.models': 'models',
         'snake_suite.agents': 'agents',
+        'snake_suite.agents.ppo': 'agents/ppo',
     },
     package_data={'snake_suite': ['pretrained/*']},
     install_requires=[

@@ -52,8 +52,8 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from snake_suite import batched
-from snake_suite import evaluation
+from snake_suite.agents import gait_engine
+from snake_suite.protocol import evaluation
 from snake_suite.agents import gait
 from snake_suite.agents import search
 
@@ -246,7 +246,7 @@ def bayesopt(out_dir: str, *,
              n_startup: int = N_STARTUP, n_guided: int = N_GUIDED,
              objective: str = 'appv', steps: int = evaluation.EPISODE_STEPS,
              skip: int = evaluation.SKIP_STEPS, seed: int = 0,
-             nthread: int = batched.DEFAULT_THREADS,
+             nthread: int = gait_engine.DEFAULT_THREADS,
              executor: str = 'local', address: str | None = None,
              task_kwargs: Mapping | None = None, progress: bool = True,
              max_rounds: int | None = None) -> pd.DataFrame | None:

@@ -38,8 +38,8 @@ import pandas as pd
 import tqdm
 
 import snake_suite
-from snake_suite import batched
-from snake_suite import evaluation
+from snake_suite.agents import gait_engine
+from snake_suite.protocol import evaluation
 from snake_suite.agents import gait
 
 MANIFEST = 'manifest.json'
@@ -49,7 +49,7 @@ GRID_TABLE = 'grid_results.csv'
 GRID_KIND = 'grid_search'
 EXECUTORS = ('local', 'ray')
 _CHUNK_NAME = 'chunk_{:05d}.csv'
-_ENGINE_CACHE: dict[str, batched.BatchedEngine] = {}  # per Ray worker.
+_ENGINE_CACHE: dict[str, gait_engine.BatchedEngine] = {}  # per Ray worker.
 
 
 # --- Files -------------------------------------------------------------------
@@ -125,7 +125,7 @@ def evaluate_chunk(params: pd.DataFrame, engine_kwargs: Mapping
   """Evaluates one chunk with an engine cached per process (Ray workers)."""
   key = json.dumps(_normalised(engine_kwargs), sort_keys=True)
   if key not in _ENGINE_CACHE:
-    _ENGINE_CACHE[key] = batched.BatchedEngine(**engine_kwargs)
+    _ENGINE_CACHE[key] = gait_engine.BatchedEngine(**engine_kwargs)
   return _ENGINE_CACHE[key].evaluate(params)
 
 
@@ -136,7 +136,7 @@ class LocalExecutor:
   parallelism = 1
 
   def __init__(self, engine_kwargs: Mapping, nthread: int):
-    self._engine = batched.BatchedEngine(nthread=nthread, **engine_kwargs)
+    self._engine = gait_engine.BatchedEngine(nthread=nthread, **engine_kwargs)
 
   def map(self, chunks: Sequence[pd.DataFrame]
           ) -> Iterator[tuple[int, pd.DataFrame]]:
@@ -273,8 +273,8 @@ def grid_search(out_dir: str, *,
                 convention: str = gait.DEFAULT_CONVENTION,
                 steps: int = evaluation.EPISODE_STEPS,
                 skip: int = evaluation.SKIP_STEPS, seed: int = 0,
-                chunk_size: int = batched.DEFAULT_CHUNK,
-                nthread: int = batched.DEFAULT_THREADS,
+                chunk_size: int = gait_engine.DEFAULT_CHUNK,
+                nthread: int = gait_engine.DEFAULT_THREADS,
                 executor: str = 'local', address: str | None = None,
                 task_kwargs: Mapping | None = None, progress: bool = True,
                 max_chunks: int | None = None) -> pd.DataFrame | None:
@@ -309,7 +309,7 @@ def grid_search(out_dir: str, *,
   if values is None:
     values = gait.GRID_VALUES[convention]
   grid = parameter_grid(values)
-  gait.check_parameters(**batched.parameter_arrays(grid),
+  gait.check_parameters(**gait_engine.parameter_arrays(grid),
                         convention=convention)
   settings = grid_settings(values, steps, skip, seed, chunk_size, task_kwargs,
                            convention)
@@ -379,7 +379,7 @@ def add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--skip', type=int, default=evaluation.SKIP_STEPS,
                       help='leading steps left out')
   parser.add_argument('--seed', type=int, default=0)
-  parser.add_argument('--threads', type=int, default=batched.DEFAULT_THREADS,
+  parser.add_argument('--threads', type=int, default=gait_engine.DEFAULT_THREADS,
                       help='rollout threads (local) or local Ray CPUs')
   parser.add_argument('--executor', choices=EXECUTORS, default='local')
   parser.add_argument('--address', default=None,
@@ -397,7 +397,7 @@ def add_subparser(subparsers) -> None:
       'grid-search', help="evaluate the paper's Table 1 grid of gait-equation "
                           'parameters (resumable)')
   add_protocol_arguments(parser)
-  parser.add_argument('--chunk-size', type=int, default=batched.DEFAULT_CHUNK,
+  parser.add_argument('--chunk-size', type=int, default=gait_engine.DEFAULT_CHUNK,
                       help='parameter sets per chunk file')
   for name, flag in (('omega', '--omega'), ('y', '--y'),
                      ('amplitude_deg', '--amplitude'),

@@ -9,8 +9,8 @@ The same with the command line: `snake-suite replay --gait 1.0,0.2,60,60
 
 import argparse
 
-from snake_suite import recording
-from snake_suite import replay
+from snake_suite.reporting import recording
+from snake_suite.reporting import replay
 from snake_suite import suite
 from snake_suite.agents import GaitEquation
 

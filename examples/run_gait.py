@@ -5,8 +5,8 @@
 
 import argparse
 
-from snake_suite import evaluation
-from snake_suite import replay
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import replay
 from snake_suite.agents import GaitEquation
 
 

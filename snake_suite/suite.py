@@ -12,7 +12,7 @@ import inspect
 
 import dm_env
 
-from snake_suite import snake
+from snake_suite.tasks import snake
 
 _DOMAINS = {name: module for name, module in {'snake': snake}.items()
             if hasattr(module, 'SUITE')}

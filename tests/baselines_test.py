@@ -3,21 +3,21 @@
 import numpy as np
 import pytest
 
-from snake_suite import baselines
-from snake_suite import evaluation
-from snake_suite import figures
+from snake_suite.protocol import tables
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import figures
 from snake_suite.agents import gait
 
 
 def test_grid_table_is_the_full_table1_grid():
-  grid = baselines.load_baseline_table('grid')
+  grid = tables.load_baseline_table('grid')
   assert len(grid) == 6480
   assert set(evaluation.RESULT_COLUMNS) <= set(grid.columns)
   for name, column in gait.PARAMETER_COLUMNS.items():
     np.testing.assert_allclose(sorted(grid[column].unique()),
                                gait.TABLE1_VALUES[name])
   assert (grid.convention == 'authors').all()
-  meta = baselines.baseline_metadata()
+  meta = tables.baseline_metadata()
   assert meta['grid']['n_sets'] == 6480
   assert meta['grid']['wall_s_total'] > 0
   assert meta['grid']['invocations'][-1]['load_average_at_end']
@@ -26,14 +26,14 @@ def test_grid_table_is_the_full_table1_grid():
 
 
 def test_bayesopt_tables_hold_every_evaluation_and_the_best():
-  rows = baselines.load_baseline_table('bayesopt')
-  best = baselines.load_baseline_table('bayesopt_best')
-  settings = baselines.baseline_metadata()['bayesopt']['settings']
+  rows = tables.load_baseline_table('bayesopt')
+  best = tables.load_baseline_table('bayesopt_best')
+  settings = tables.baseline_metadata()['bayesopt']['settings']
   per_study = settings['n_startup'] + settings['n_guided']
   assert rows.groupby('band').size().tolist() == [per_study] * 12
   assert len(best) == 12 and best.band.tolist() == list(range(12))
   assert settings['convention'] == 'authors'
-  assert settings['model_sha256'] == baselines.baseline_metadata()['grid'][
+  assert settings['model_sha256'] == tables.baseline_metadata()['grid'][
       'settings']['model_sha256']
   for _, row in best.iterrows():
     assert row.objective_value == rows[rows.study == row.study
@@ -49,4 +49,4 @@ def test_envelope_of_the_shipped_baselines():
 
 def test_unknown_table_is_named():
   with pytest.raises(ValueError, match='Unknown baseline table'):
-    baselines.load_baseline_table('ppo')
+    tables.load_baseline_table('ppo')

@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite import batched
-from snake_suite import evaluation
+from snake_suite.agents import gait_engine
+from snake_suite.protocol import evaluation
 from snake_suite.agents import GaitEquation
 from snake_suite.agents import gait
 
@@ -26,7 +26,7 @@ def _dm_env_rows(sets, convention='authors', task_kwargs=None, **kwargs):
                                   convention=convention,
                                   allow_out_of_range=True)
     result = evaluation.evaluate(policy, steps=STEPS, skip=SKIP, **kwargs)
-    rows.append(result.as_row(batched.CONTROLLER, **params,
+    rows.append(result.as_row(gait_engine.CONTROLLER, **params,
                               convention=convention))
   return evaluation.results_table(
       rows, tuple(gait.PARAMETER_COLUMNS.values()) + ('convention',))
@@ -37,7 +37,7 @@ def _dm_env_rows(sets, convention='authors', task_kwargs=None, **kwargs):
     ('authors', {'actuator': 'torque'})])
 def test_engines_agree_on_every_figure(convention, task_kwargs):
   sets = SETS if convention == 'authors' else SETS.assign(lambda_deg=60.0)
-  with batched.BatchedEngine(nthread=2, steps=STEPS, skip=SKIP, chunk_size=3,
+  with gait_engine.BatchedEngine(nthread=2, steps=STEPS, skip=SKIP, chunk_size=3,
                              convention=convention,
                              task_kwargs=task_kwargs) as engine:
     batch = engine.evaluate(sets)
@@ -54,7 +54,7 @@ def test_engines_agree_on_every_figure(convention, task_kwargs):
 
 def test_engines_agree_step_by_step():
   params = dict(omega=2.0, y=0.3, amplitude_deg=120.0, lambda_deg=80.0)
-  with batched.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
+  with gait_engine.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
     velocity, progress, joint_power, diverged = engine.simulate(
         gait.check_parameters(*[np.array([v]) for v in params.values()]))
   env = evaluation.make_environment(steps=STEPS)
@@ -74,8 +74,8 @@ def test_engines_agree_step_by_step():
 
 def test_results_do_not_depend_on_threads_or_chunks():
   kwargs = dict(steps=STEPS, skip=SKIP)
-  with batched.BatchedEngine(nthread=1, chunk_size=2, **kwargs) as single, \
-      batched.BatchedEngine(nthread=2, chunk_size=4, **kwargs) as double:
+  with gait_engine.BatchedEngine(nthread=1, chunk_size=2, **kwargs) as single, \
+      gait_engine.BatchedEngine(nthread=2, chunk_size=4, **kwargs) as double:
     pd.testing.assert_frame_equal(single.evaluate(SETS.iloc[::-1]),
                                   double.evaluate(SETS.iloc[::-1]))
 
@@ -86,7 +86,7 @@ def test_diverging_sets_are_flagged_not_fatal():
   unstable = {'servo_kp': 2.5e3, 'force_limit': 1e9}
   sets = pd.DataFrame([(0.25, 0.1, 40.0, 40.0), (1.0, 0.2, 90.0, 60.0)],
                       columns=SETS.columns)
-  with batched.BatchedEngine(nthread=2, steps=40, skip=5,
+  with gait_engine.BatchedEngine(nthread=2, steps=40, skip=5,
                              task_kwargs=unstable) as engine:
     table = engine.evaluate(sets)
   assert table.diverged.tolist() == [True, False]
@@ -103,7 +103,7 @@ def test_diverging_sets_are_flagged_not_fatal():
 def test_engine_uses_the_environments_model_and_state():
   env = evaluation.make_environment(steps=STEPS)
   env.reset()
-  with batched.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
+  with gait_engine.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
     assert engine.n_substeps == 4
     assert engine.model.opt.timestep == env.physics.model.opt.timestep == (
         0.0125)
@@ -113,16 +113,16 @@ def test_engine_uses_the_environments_model_and_state():
 
 
 def test_bad_inputs_are_named():
-  with batched.BatchedEngine(nthread=1, steps=5, skip=0) as engine:
+  with gait_engine.BatchedEngine(nthread=1, steps=5, skip=0) as engine:
     with pytest.raises(ValueError, match='lambda_deg'):
       engine.evaluate({'omega': [1.0], 'y': [0.2], 'amplitude_deg': [90.0]})
     with pytest.raises(ValueError, match='amplitude_deg'):
       engine.evaluate(SETS.assign(amplitude_deg=250.0))
   with pytest.raises(ValueError, match='nthread'):
-    batched.BatchedEngine(nthread=0, steps=5, skip=0)
+    gait_engine.BatchedEngine(nthread=0, steps=5, skip=0)
   with pytest.raises(ValueError, match='convention'):
-    batched.BatchedEngine(steps=5, skip=0, convention='printed')
-  with batched.BatchedEngine(nthread=1, steps=5, skip=0) as engine:
+    gait_engine.BatchedEngine(steps=5, skip=0, convention='printed')
+  with gait_engine.BatchedEngine(nthread=1, steps=5, skip=0) as engine:
     pass
   with pytest.raises(RuntimeError, match='after close'):
     engine.simulate(gait.check_parameters(*[np.array([v]) for v in

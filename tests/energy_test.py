@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from snake_suite import energy
+from snake_suite.physics import energy
 
 
 def test_power_terms_by_hand():

@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite import energy
-from snake_suite import evaluation
+from snake_suite.physics import energy
+from snake_suite.protocol import evaluation
 from snake_suite.agents import GaitEquation
 
 STEPS, SKIP = 30, 8

@@ -6,7 +6,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from snake_suite import recording
+from snake_suite.reporting import recording
 
 EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / 'examples'
 

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite import figures
+from snake_suite.reporting import figures
 
 EDGES = [0.0, 0.03, 0.06, 0.1]
 

@@ -7,8 +7,8 @@ gymnasium = pytest.importorskip(
     'gymnasium', reason='gymnasium is an optional extra: pip install '
     'snake-suite[gym]')
 
-from snake_suite import gym_env  # pylint: disable=g-import-not-at-top
-from snake_suite.agents import rollout_workers  # pylint: disable=g-import-not-at-top
+from snake_suite.wrappers import gym_env  # pylint: disable=g-import-not-at-top
+from snake_suite.agents.ppo import workers  # pylint: disable=g-import-not-at-top
 from gymnasium.utils import env_checker  # pylint: disable=g-import-not-at-top
 
 
@@ -35,7 +35,7 @@ def test_time_limit_is_a_truncation_not_a_termination():
 
 
 def test_target_schedule_and_reset_options_set_the_target():
-  schedule = rollout_workers.TargetSchedule((0.05, 0.25), warmup_episodes=1,
+  schedule = workers.TargetSchedule((0.05, 0.25), warmup_episodes=1,
                                             warmup_velocity=0.1)
   env = gym_env.SnakeGymEnv(target_schedule=schedule)
   targets = [env.reset()[0][-1] for _ in range(3)]

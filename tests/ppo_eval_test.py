@@ -7,11 +7,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite import evaluation
-from snake_suite import ppo_eval
-from snake_suite import ppo_figures
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import ppo_report
+from snake_suite.reporting import ppo_figures
 from snake_suite.agents import ppo
-from snake_suite.agents import ppo_train
 
 
 def _table(velocities, powers, controller='grid'):
@@ -27,7 +26,7 @@ def _table(velocities, powers, controller='grid'):
 @pytest.fixture(scope='module')
 def policy_path(tmp_path_factory):
   out = tmp_path_factory.mktemp('run')
-  ppo_train.run(ppo.PPOConfig(num_workers=0, envs_per_worker=2, num_steps=16,
+  ppo.train.run(ppo.PPOConfig(num_workers=0, envs_per_worker=2, num_steps=16,
                               total_timesteps=32, update_epochs=1,
                               num_minibatches=1, episode_steps=20),
                 out, progress=False)
@@ -35,7 +34,7 @@ def policy_path(tmp_path_factory):
 
 
 def test_target_velocities_are_the_papers_range():
-  targets = np.array(ppo_eval.TARGET_VELOCITIES)
+  targets = np.array(ppo_report.TARGET_VELOCITIES)
   assert targets[0] == 0.025 and targets[-1] == 0.25
   np.testing.assert_allclose(np.diff(targets), 0.005)
 
@@ -49,7 +48,7 @@ def test_most_efficient_at_picks_least_power_near_the_speed():
 def test_evaluate_policy_adds_tracking_and_envelope_columns(policy_path):
   policy = ppo.load_policy(policy_path)
   envelope = _table([0.0001, 1.0], [1.0, 2.0])
-  table = ppo_eval.evaluate_policy(policy, 'ppo', (0.05, 0.2), envelope)
+  table = ppo_report.evaluate_policy(policy, 'ppo', (0.05, 0.2), envelope)
   assert list(table['target_velocity_mps']) == [0.05, 0.2]
   np.testing.assert_allclose(
       table['velocity_error_mps'],
@@ -58,7 +57,7 @@ def test_evaluate_policy_adds_tracking_and_envelope_columns(policy_path):
   inside = table['velocity_mps'] >= 0.0001
   np.testing.assert_allclose(table['envelope_power_w'][inside],
                              expected[inside])
-  summary = ppo_eval.summarise(table)
+  summary = ppo_report.summarise(table)
   assert summary['targets'] == 2
   assert summary['max_velocity_error_mps'] == pytest.approx(
       table['velocity_error_mps'].max())
@@ -71,14 +70,14 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
   bayesopt = _table([0.1, 0.12, 0.25], [0.9, 1.1, 2.0], 'bayesopt')
   bayesopt['study'] = ['omega_1', 'omega_1', 'omega_2']
   bayesopt['objective_value'] = [9.0, 9.5, 8.0]
-  monkeypatch.setattr(ppo_eval, 'baseline_tables',
+  monkeypatch.setattr(ppo_report, 'baseline_tables',
                       lambda *paths: (grid, bayesopt))
   parser = argparse.ArgumentParser()
-  ppo_eval.add_subparser(parser.add_subparsers())
+  ppo_report.add_subparser(parser.add_subparsers())
   args = parser.parse_args(['evaluate', str(policy_path), '--out',
                             str(tmp_path), '--targets', '0.15,0.25'])
   assert args.func(args) == 0
-  table = evaluation.read_table(tmp_path / ppo_eval.RESULTS_CSV)
+  table = evaluation.read_table(tmp_path / ppo_report.RESULTS_CSV)
   assert len(table) == 2 and table['controller'].iloc[0].startswith('ppo:')
   for name in ('figure3.png', 'figure3.svg', 'figure5.png', 'figure5.svg'):
     assert (tmp_path / name).stat().st_size > 0
@@ -88,15 +87,15 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
 
 def test_evaluate_unknown_policy_file_is_a_clear_error(tmp_path):
   with pytest.raises(FileNotFoundError, match='no PPO checkpoint'):
-    ppo_eval.load(str(tmp_path / 'missing.pt'))
+    ppo_report.load(str(tmp_path / 'missing.pt'))
 
 
 def test_evaluation_workers_give_the_same_rows(policy_path):
   policy = ppo.load_policy(policy_path)
   kwargs = dict(targets=(0.05, 0.1, 0.15), steps=30, skip=5)
-  one = ppo_eval.evaluate_policy(policy, 'p', workers=1, **kwargs)
-  two = ppo_eval.evaluate_policy(policy, 'p', workers=2, **kwargs)
+  one = ppo_report.evaluate_policy(policy, 'p', workers=1, **kwargs)
+  two = ppo_report.evaluate_policy(policy, 'p', workers=2, **kwargs)
   pd.testing.assert_frame_equal(one, two)
   assert one.target_velocity_mps.tolist() == [0.05, 0.1, 0.15]
   with pytest.raises(ValueError, match='workers'):
-    ppo_eval.evaluate_policy(policy, 'p', workers=0, **kwargs)
+    ppo_report.evaluate_policy(policy, 'p', workers=0, **kwargs)

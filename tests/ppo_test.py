@@ -1,5 +1,6 @@
 """Tests of the in-house PPO: GAE, bootstrapping, checkpoints, determinism, CLI."""
 
+import dataclasses
 import argparse
 import importlib.resources
 import signal
@@ -12,8 +13,7 @@ import pytest
 import torch
 
 from snake_suite.agents import ppo
-from snake_suite.agents import ppo_train
-from snake_suite.agents import rollout_workers
+from snake_suite.agents.ppo import workers
 
 GAMMA, LAMBDA = 0.9, 0.8
 REWARDS = np.array([[1.0], [2.0], [3.0]])
@@ -61,19 +61,19 @@ def test_gae_does_not_bootstrap_a_true_termination():
 
 
 def test_workers_report_time_limit_last_with_discount_one():
-  schedule = rollout_workers.TargetSchedule((0.05, 0.2), warmup_episodes=2,
-                                            warmup_velocity=0.1)
-  spec = rollout_workers.EnvSpec(task_kwargs=(('episode_steps', 3),))
-  with rollout_workers.RolloutWorkers(spec, 0, 2, seed=0,
-                                      target_schedule=schedule) as workers:
-    obs = workers.reset()
+  schedule = workers.TargetSchedule((0.05, 0.2), warmup_episodes=2,
+                                    warmup_velocity=0.1)
+  spec = workers.EnvSpec(task_kwargs=(('episode_steps', 3),))
+  with workers.RolloutWorkers(spec, 0, 2, seed=0,
+                              target_schedule=schedule) as pool:
+    obs = pool.reset()
     np.testing.assert_allclose(obs[:, -1], [0.1, 0.1])  # warm-up episodes
     action = np.full((2, ppo.ACT_DIM), 0.5)
     for _ in range(2):
-      out = workers.step(action)
+      out = pool.step(action)
       assert not out.last.any()
       np.testing.assert_array_equal(out.final_obs, out.obs)
-    out = workers.step(action)
+    out = pool.step(action)
   assert out.last.all()
   np.testing.assert_array_equal(out.discount, [1.0, 1.0])
   np.testing.assert_allclose(out.target, [0.1, 0.1])
@@ -96,7 +96,7 @@ def test_running_mean_std_matches_numpy():
 def _first_update(num_workers: int, seed: int) -> dict:
   config = _tiny_config(num_workers=num_workers, envs_per_worker=1,
                         total_timesteps=32, seed=seed)
-  trainer = ppo_train.Trainer(config)
+  trainer = ppo.train.Trainer(config)
   trainer.train(progress=False)
   assert trainer.update == 1
   return trainer.agent.state_dict()
@@ -113,8 +113,8 @@ def test_same_seed_and_workers_give_the_same_first_update():
 
 def test_checkpoint_round_trip_and_resume(tmp_path):
   config = _tiny_config()
-  trainer = ppo_train.run(config, tmp_path, progress=False)
-  path = tmp_path / ppo_train.CHECKPOINT
+  trainer = ppo.train.run(config, tmp_path, progress=False)
+  path = tmp_path / ppo.train.CHECKPOINT
   raw = torch.load(path, weights_only=True)
   assert raw['format'] == ppo.CHECKPOINT_FORMAT
   assert raw['global_step'] == 32 and raw['update'] == 1
@@ -131,31 +131,31 @@ def test_checkpoint_round_trip_and_resume(tmp_path):
     np.testing.assert_allclose(p.mean_action(obs), expected, rtol=1e-4,
                                atol=1e-6)
   # Rerun with a larger budget: resumes at update 1, keeps the optimizer.
-  resumed = ppo_train.run(config, tmp_path, {'total_timesteps': 64},
+  resumed = ppo.train.run(config, tmp_path, {'total_timesteps': 64},
                           progress=False)
   assert resumed.update == 2 and resumed.global_step == 64
   assert [row['update'] for row in resumed.log] == [1, 2]
   assert resumed.episodes == 2 * 2  # two rollouts of 16 of 20 steps each
-  assert len((tmp_path / ppo_train.LOG_CSV).read_text().splitlines()) == 3
-  assert (tmp_path / ppo_train.CURVE_PNG).stat().st_size > 0
+  assert len((tmp_path / ppo.train.LOG_CSV).read_text().splitlines()) == 3
+  assert (tmp_path / ppo.train.CURVE_PNG).stat().st_size > 0
   adam_steps = [s['step'] for s in resumed.optimizer.state_dict()['state']
                 .values()]
   assert all(int(s) == 2 * 2 * 2 for s in adam_steps)  # epochs*minibatches
 
 
 def test_resume_refuses_contradicting_flags(tmp_path):
-  ppo_train.run(_tiny_config(), tmp_path, progress=False)
+  ppo.train.run(_tiny_config(), tmp_path, progress=False)
   with pytest.raises(ppo.CheckpointError, match='learning_rate'):
-    ppo_train.run(_tiny_config(), tmp_path, {'learning_rate': 1e-3},
+    ppo.train.run(_tiny_config(), tmp_path, {'learning_rate': 1e-3},
                   progress=False)
 
 
 @pytest.mark.parametrize('content', [b'not a checkpoint', b''])
 def test_corrupt_checkpoint_error_names_the_file(tmp_path, content):
-  path = tmp_path / ppo_train.CHECKPOINT
+  path = tmp_path / ppo.train.CHECKPOINT
   path.write_bytes(content)
   with pytest.raises(ppo.CheckpointError, match=str(path)):
-    ppo_train.run(_tiny_config(), tmp_path, progress=False)
+    ppo.train.run(_tiny_config(), tmp_path, progress=False)
   with pytest.raises(ppo.CheckpointError, match=str(path)):
     ppo.load_policy(path)
 
@@ -165,7 +165,7 @@ def test_incompatible_checkpoint_error_names_the_file(tmp_path):
   torch.save({'format': 'someone-else/3', 'weights': torch.zeros(2)}, path)
   with pytest.raises(ppo.CheckpointError, match=f'{path}.*format'):
     ppo.load_policy(path)
-  state = ppo_train.Trainer(_tiny_config()).state_dict()
+  state = ppo.train.Trainer(_tiny_config()).state_dict()
   state['config']['policy_hidden'] = (7,)
   ppo.save_checkpoint(path, state)
   with pytest.raises(ppo.CheckpointError, match=f'{path}.*weights'):
@@ -177,11 +177,11 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
           '--envs-per-worker', '2', '--num-steps', '16', '--update-epochs',
           '1', '--num-minibatches', '1', '--episode-steps', '20',
           '--checkpoint-every', '1']
-  command = [sys.executable, '-m', 'snake_suite.agents.ppo_train', *args]
+  command = [sys.executable, '-m', 'snake_suite.agents.ppo.train', *args]
   process = subprocess.Popen(command + ['--total-timesteps', '100000'],
                              stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
-  checkpoint = tmp_path / ppo_train.CHECKPOINT
+  checkpoint = tmp_path / ppo.train.CHECKPOINT
   deadline = time.time() + 60
   while time.time() < deadline and not (
       checkpoint.exists() and
@@ -205,18 +205,18 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
 
 def test_train_cli_smoke(tmp_path):
   parser = argparse.ArgumentParser()
-  ppo_train.add_subparser(parser.add_subparsers())
+  ppo.train.add_subparser(parser.add_subparsers())
   args = parser.parse_args([
       'train', '--out', str(tmp_path), '--quiet', '--total-timesteps', '256',
       '--num-workers', '2', '--envs-per-worker', '2', '--num-steps', '32',
       '--update-epochs', '2', '--num-minibatches', '2',
       '--policy-hidden', '200,200', '--target-kl', 'none'])
   assert args.func(args) == 0
-  for name in (ppo_train.CHECKPOINT, ppo_train.LOG_CSV, ppo_train.CURVE_PNG,
-               ppo_train.CONFIG_JSON, ppo.PRETRAINED_POLICY,
+  for name in (ppo.train.CHECKPOINT, ppo.train.LOG_CSV, ppo.train.CURVE_PNG,
+               ppo.train.CONFIG_JSON, ppo.PRETRAINED_POLICY,
                ppo.PRETRAINED_CONFIG):
     assert (tmp_path / name).is_file(), name
-  rows = (tmp_path / ppo_train.LOG_CSV).read_text().splitlines()
+  rows = (tmp_path / ppo.train.LOG_CSV).read_text().splitlines()
   assert len(rows) == 1 + 2  # header + 256 / (4 envs * 32 steps)
   policy = ppo.load_policy(tmp_path / ppo.PRETRAINED_POLICY)
   assert policy.config.num_workers == 2 and policy.config.target_kl is None
@@ -224,8 +224,8 @@ def test_train_cli_smoke(tmp_path):
 
 def test_policy_is_deterministic_and_in_range(tmp_path):
   from snake_suite import suite  # pylint: disable=g-import-not-at-top
-  ppo_train.run(_tiny_config(), tmp_path, progress=False)
-  policy = ppo.load_policy(tmp_path / ppo_train.CHECKPOINT)
+  ppo.train.run(_tiny_config(), tmp_path, progress=False)
+  policy = ppo.load_policy(tmp_path / ppo.train.CHECKPOINT)
   env = suite.load('snake', 'track_velocity',
                    task_kwargs={'target_velocity': 0.15, 'random': 0})
   timestep = env.reset()
@@ -237,7 +237,7 @@ def test_policy_is_deterministic_and_in_range(tmp_path):
 
 
 def test_load_pretrained_missing_file_is_a_clear_error(monkeypatch):
-  monkeypatch.setattr(ppo, 'PRETRAINED_POLICY', 'no_such_policy.pt')
+  monkeypatch.setattr(ppo.policy, 'PRETRAINED_POLICY', 'no_such_policy.pt')
   with pytest.raises(FileNotFoundError, match='no_such_policy.pt'):
     ppo.load_pretrained()
 
@@ -255,6 +255,6 @@ def test_load_pretrained_returns_the_shipped_policy():
 
 
 def test_config_field_docs_cover_every_field():
-  docs = ppo_train.field_docs(ppo.PPOConfig)
-  names = [f.name for f in ppo.dataclasses.fields(ppo.PPOConfig)]
+  docs = ppo.train.field_docs(ppo.PPOConfig)
+  names = [f.name for f in dataclasses.fields(ppo.PPOConfig)]
   assert set(docs) == set(names) and all(docs.values())

@@ -1,4 +1,4 @@
-"""Tests of snake_suite.recording, replay and video: .rrd files read back."""
+"""Tests of snake_suite.reporting.recording, replay and video: .rrd files read back."""
 
 import argparse
 import subprocess
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from snake_suite import energy
-from snake_suite import recording
-from snake_suite import replay
+from snake_suite.physics import energy
+from snake_suite.reporting import recording
+from snake_suite.reporting import replay
 from snake_suite import suite
-from snake_suite import video
+from snake_suite.reporting import video
 
 STEPS = 20
 SEED = 3
@@ -406,7 +406,7 @@ def test_long_head_path_is_decimated_but_ends_at_the_head():
 
 
 def test_replay_policy_and_gait_side_by_side(tmp_path, capsys):
-  ppo = pytest.importorskip('snake_suite.agents.ppo')
+  ppo = pytest.importorskip('snake_suite.agents.ppo.policy')
   config = ppo.PPOConfig()
   state = {'config': config, 'agent': ppo.Agent(config).state_dict(),
            'obs_rms': ppo.RunningMeanStd((ppo.OBS_DIM,)).state_dict()}
@@ -502,16 +502,16 @@ def test_rendering_without_gl_is_a_clear_error(recorded, monkeypatch):
 
 def test_compare_defaults_to_shipped_policy_and_grid(tmp_path, monkeypatch):
   gait = pytest.importorskip('snake_suite.agents.gait')
-  ppo = pytest.importorskip('snake_suite.agents.ppo')
+  ppo = pytest.importorskip('snake_suite.agents.ppo.policy')
   import pandas as pd  # pylint: disable=g-import-not-at-top
-  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
+  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
   table = pd.DataFrame({gait.PARAMETER_COLUMNS['omega']: [1.0, 1.5],
                         gait.PARAMETER_COLUMNS['y']: [0.2, 0.2],
                         gait.PARAMETER_COLUMNS['amplitude_deg']: [60, 60],
                         gait.PARAMETER_COLUMNS['lambda_deg']: [60, 60],
                         'velocity_mps': [0.15, 0.151], 'power_w': [3.0, 2.0],
                         'diverged': [False, False]})
-  monkeypatch.setattr(baselines, 'load_baseline_table', lambda name: table)
+  monkeypatch.setattr(tables, 'load_baseline_table', lambda name: table)
   monkeypatch.setattr(ppo, 'load_pretrained', wave_policy)
   path = tmp_path / 'cmp.rrd'
   assert run_cli(['replay', '--compare', '--steps', '4', '--save',

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from snake_suite import cli
-from snake_suite import evaluation
+from snake_suite.protocol import evaluation
 from snake_suite.agents import bayesopt
 from snake_suite.agents import gait
 from snake_suite.agents import search

@@ -8,14 +8,14 @@ import pytest
 from dm_control import mjcf
 
 from snake_suite import suite
-from snake_suite.models import arena as arena_lib
+from snake_suite.models.arena import Floor
 from snake_suite.models import presets
-from snake_suite.models import snake as snake_lib
+from snake_suite.models import robot
 
 
 def _physics(**overrides):
-  arena = arena_lib.Floor()
-  snake = snake_lib.Snake(**overrides)
+  arena = Floor()
+  snake = robot.Snake(**overrides)
   arena.add_free_entity(snake)
   return mjcf.Physics.from_mjcf_model(arena.mjcf_model), snake
 
@@ -103,14 +103,14 @@ def test_torque_motor_variant():
 
 
 def test_presets_are_tables_and_overrides_go_on_top():
-  light = snake_lib.SnakeConfig.from_preset('light')
+  light = robot.SnakeConfig.from_preset('light')
   assert light.wheel_shape == 'sphere' and light.servo_target == 'angle'
   assert dataclasses.asdict(light) == {
-      **dataclasses.asdict(snake_lib.SnakeConfig()), **presets.values('light')}
-  tuned = snake_lib.SnakeConfig.from_preset('light', wheel_damping=0.002)
+      **dataclasses.asdict(robot.SnakeConfig()), **presets.values('light')}
+  tuned = robot.SnakeConfig.from_preset('light', wheel_damping=0.002)
   assert tuned.wheel_damping == 0.002 and tuned.servo_kp == light.servo_kp
   assert set(presets.sources('bing2019')) == set(
-      snake_lib.SnakeConfig.field_names())
+      robot.SnakeConfig.field_names())
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'preset': 'light', 'wheel_damping': 0.002})
   assert env.task.snake.config == tuned
@@ -136,14 +136,14 @@ def test_light_servo_targets_joint_angles():
     (dict(wheel_solimp=(0.9, 1.5, 0.001)), 'wheel_solimp')])
 def test_bad_constants_are_refused(kwargs, match):
   with pytest.raises(ValueError, match=match):
-    snake_lib.Snake(**kwargs)
+    robot.Snake(**kwargs)
 
 
 def test_bad_preset_through_the_suite_is_named():
   with pytest.raises(ValueError, match="Unknown snake preset 'fast'"):
     suite.load('snake', 'track_velocity', task_kwargs={'preset': 'fast'})
   with pytest.raises(ValueError, match='timestep'):
-    arena_lib.Floor(timestep=0.0)
+    Floor(timestep=0.0)
 
 
 def test_arena_sets_the_authors_solver_options():

@@ -4,7 +4,7 @@ import dm_env
 import numpy as np
 import pytest
 
-from snake_suite import snake as snake_task
+from snake_suite.tasks import snake
 from snake_suite import suite
 from tests.conftest import random_policy
 
@@ -15,7 +15,7 @@ SHORT = {'episode_steps': 8}
 def test_short_episode_matches_specs(domain, task):
   env = suite.load(domain, task, task_kwargs={**SHORT, 'random': 1})
   obs_spec = env.observation_spec()
-  assert set(obs_spec) == set(snake_task.OBSERVATION_KEYS) | {
+  assert set(obs_spec) == set(snake.OBSERVATION_KEYS) | {
       'heading_error'}
   policy = random_policy(env.action_spec())
   timestep = env.reset()
@@ -33,7 +33,7 @@ def test_short_episode_matches_specs(domain, task):
     assert 0.0 <= timestep.reward <= 1.0
     assert timestep.discount == 1.0
   assert steps == SHORT['episode_steps']
-  assert snake_task.flatten_observation(timestep.observation).shape == (26,)
+  assert snake.flatten_observation(timestep.observation).shape == (26,)
 
 
 def test_paper_dimensions(env):
@@ -47,7 +47,7 @@ def test_paper_dimensions(env):
                    'snake/head_velocity': (1,), 'snake/joints_torque': (8,),
                    'target_velocity': (1,), 'heading_error': (1,)}
   # The paper's 26 values are the flattened OBSERVATION_KEYS.
-  assert sum(np.prod(sizes[k]) for k in snake_task.OBSERVATION_KEYS) == 26
+  assert sum(np.prod(sizes[k]) for k in snake.OBSERVATION_KEYS) == 26
   assert suite.BENCHMARKING and set(suite.BENCHMARKING) <= set(suite.ALL_TASKS)
 
 
@@ -82,10 +82,10 @@ def test_same_seed_same_episode():
                                   'schedule_mode': 'random'})
     policy = random_policy(env.action_spec(), seed=seed)
     timestep = env.reset()
-    obs, rewards = [snake_task.flatten_observation(timestep.observation)], []
+    obs, rewards = [snake.flatten_observation(timestep.observation)], []
     while not timestep.last():
       timestep = env.step(policy(timestep))
-      obs.append(snake_task.flatten_observation(timestep.observation))
+      obs.append(snake.flatten_observation(timestep.observation))
       rewards.append(timestep.reward)
     return np.array(obs), np.array(rewards)
 
@@ -114,7 +114,7 @@ def test_random_schedule_uses_the_task_random_state():
     return [float(env.reset().observation['target_velocity'][0])
             for _ in range(12)]
   assert targets(0) == targets(0)
-  assert set(targets(0)) <= set(snake_task.TRAINING_SCHEDULE)
+  assert set(targets(0)) <= set(snake.TRAINING_SCHEDULE)
   assert len(set(targets(0))) > 1
 
 
@@ -169,7 +169,7 @@ def test_non_finite_action_is_refused_and_env_stays_usable(env):
 def test_diverging_simulation_raises_a_clear_error(env):
   env.reset()
   env.physics.data.qvel[:] = np.nan
-  with pytest.raises(snake_task.SimulationDivergedError, match='diverged'):
+  with pytest.raises(snake.SimulationDivergedError, match='diverged'):
     env.step(np.zeros(8))
   assert env.reset().first()
 
@@ -180,7 +180,7 @@ def test_a_diverging_override_raises_never_returns_nan(preset):
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'preset': preset, 'servo_kp': 1e7, 'force_limit': 1e9, 'random': 0})
   timestep = env.reset()
-  with pytest.raises(snake_task.SimulationDivergedError, match='diverged'):
+  with pytest.raises(snake.SimulationDivergedError, match='diverged'):
     for k in range(200):
       timestep = env.step(np.full(8, 1.5 if k % 2 else -1.5))
       for value in timestep.observation.values():
@@ -204,15 +204,15 @@ def test_shaking_in_place_earns_no_velocity_reward():
     head = env.physics.named.data.site_xpos['snake/head'].copy()
     head_speed = np.linalg.norm(head - previous) / 0.05
     previous = head
-    head_rewards.append(snake_task.velocity_reward(0.15, head_speed))
+    head_rewards.append(snake.velocity_reward(0.15, head_speed))
     velocity_rewards.append(
-        snake_task.velocity_reward(0.15, env.task.last_velocity))
+        snake.velocity_reward(0.15, env.task.last_velocity))
   assert np.mean(head_rewards) > 0.15  # A head-speed reward would be fooled...
   assert np.mean(velocity_rewards) < 0.01  # ... progress is not.
 
 
 def test_reward_terms_at_key_points():
-  vr, pr = snake_task.velocity_reward, snake_task.power_reward
+  vr, pr = snake.velocity_reward, snake.power_reward
   assert vr(0.1, 0.1) == 1.0
   assert vr(0.1, 0.3) == pytest.approx(0.0, abs=1e-12)  # v_t + a1
   assert vr(0.1, -0.1) == pytest.approx(0.0, abs=1e-12)  # v_t - a1
@@ -220,7 +220,7 @@ def test_reward_terms_at_key_points():
   assert vr(0.1, 0.2) == pytest.approx(0.5 ** 5)
   assert pr(0.0) == 1.0 and pr(1.0) == 0.0
   assert pr(0.1) == pytest.approx(0.9 ** (1 / 0.36))
-  assert snake_task.snake_reward(0.1, 0.2, 0.1) == pytest.approx(
+  assert snake.snake_reward(0.1, 0.2, 0.1) == pytest.approx(
       0.5 ** 5 * 0.9 ** (1 / 0.36))
 
 
@@ -228,7 +228,7 @@ def test_reward_uses_the_step_velocity_and_power(env):
   env.reset()
   for _ in range(20):
     timestep = env.step(np.full(8, 0.5) * np.sin(np.arange(8)))
-  expected = snake_task.snake_reward(0.15, env.task.last_velocity,
+  expected = snake.snake_reward(0.15, env.task.last_velocity,
                                      env.task.last_normalised_power)
   assert timestep.reward == pytest.approx(expected)
   assert env.task.last_power > 0

@@ -30,7 +30,7 @@ import dm_env
 import numpy as np
 import pandas as pd
 
-from snake_suite import evaluation
+from snake_suite.protocol import evaluation
 
 LINEAR_R2 = 0.9
 BO_TOLERANCE = 1.05

@@ -13,7 +13,7 @@ default), what a snake on passive wheels must satisfy:
   random actions and bang-bang actions.
 
 `--against-authors` instead compares the model with the authors' logged
-Bayesian optimisation (`snake_suite.validation`).
+Bayesian optimisation (`snake_suite.benchmarks.validation`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from snake_suite import evaluation
+from snake_suite.protocol import evaluation
 from snake_suite import suite
 from snake_suite.agents import gait
 
@@ -184,7 +184,7 @@ def add_subparser(subparsers) -> None:
 
 def _main(args: argparse.Namespace) -> int:
   if args.against_authors:
-    from snake_suite import validation  # pylint: disable=g-import-not-at-top
+    from snake_suite.benchmarks import validation  # pylint: disable=g-import-not-at-top
     table = validation.run(args.out)
     if table is None:
       print(f'partial run saved in {args.out}; rerun to resume.')

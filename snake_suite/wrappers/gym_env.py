@@ -1,6 +1,6 @@
 """A thin Gymnasium view of the snake tasks (optional: `pip install snake-suite[gym]`).
 
-    from snake_suite import gym_env
+    from snake_suite.wrappers import gym_env
     env = gym_env.SnakeGymEnv(task_kwargs={'target_velocity': 0.15})
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
@@ -24,10 +24,11 @@ try:
   from gymnasium import spaces
 except ImportError as e:  # pragma: no cover - depends on the installation
   raise ImportError(
-      'snake_suite.gym_env needs gymnasium; install it with '
+      'snake_suite.wrappers.gym_env needs gymnasium; install it with '
       '`pip install snake-suite[gym]` (or `pip install gymnasium`).') from e
 
-from snake_suite import snake, suite
+from snake_suite import suite
+from snake_suite.tasks import snake
 
 
 class SnakeGymEnv(gym.Env):
@@ -39,7 +40,7 @@ class SnakeGymEnv(gym.Env):
     task_kwargs: Task keyword arguments (without 'random': `reset(seed=)`
       seeds the environment).
     target_schedule: Optional `episode_index -> target velocity` applied at
-      each reset (e.g. `rollout_workers.TargetSchedule`), overriding the
+      each reset (e.g. `ppo.workers.TargetSchedule`), overriding the
       task's own per-episode choice.
   """
 

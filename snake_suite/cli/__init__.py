@@ -13,18 +13,18 @@ import sys
 
 # Modules that contribute a subcommand, in the order `--help` lists them.
 _COMMAND_MODULES = (
-    'snake_suite.demo',
-    'snake_suite.bench',
-    'snake_suite.model_check',
-    'snake_suite.reproduce',
-    'snake_suite.batched',
+    'snake_suite.cli.demo',
+    'snake_suite.benchmarks.env_speed',
+    'snake_suite.benchmarks.model_check',
+    'snake_suite.reporting.reproduce',
+    'snake_suite.agents.gait_engine',
     'snake_suite.agents.search',
     'snake_suite.agents.bayesopt',
-    'snake_suite.figures',
-    'snake_suite.replay',
-    'snake_suite.agents.ppo_train',
-    'snake_suite.ppo_eval',
-    'snake_suite.ppo_bench',
+    'snake_suite.reporting.figures',
+    'snake_suite.reporting.replay',
+    'snake_suite.agents.ppo.train',
+    'snake_suite.reporting.ppo_report',
+    'snake_suite.benchmarks.ppo_speed',
 )
 
 

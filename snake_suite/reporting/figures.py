@@ -104,9 +104,9 @@ def lower_envelope(table: pd.DataFrame,
 def default_envelope(bins: int | Sequence[float] = DEFAULT_BINS
                      ) -> pd.DataFrame:
   """The envelope of the shipped grid and BO tables together."""
-  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
-  table = pd.concat([baselines.load_baseline_table('grid'),
-                     baselines.load_baseline_table('bayesopt')],
+  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
+  table = pd.concat([tables.load_baseline_table('grid'),
+                     tables.load_baseline_table('bayesopt')],
                     ignore_index=True)
   return lower_envelope(table, bins)
 
@@ -217,12 +217,12 @@ def add_subparser(subparsers) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
-  from snake_suite import evaluation  # pylint: disable=g-import-not-at-top
+  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
+  from snake_suite.protocol import evaluation  # pylint: disable=g-import-not-at-top
   grid = (evaluation.read_table(args.grid) if args.grid
-          else baselines.load_baseline_table('grid'))
+          else tables.load_baseline_table('grid'))
   bayesopt = (evaluation.read_table(args.bayesopt) if args.bayesopt
-              else baselines.load_baseline_table('bayesopt'))
+              else tables.load_baseline_table('bayesopt'))
   for path in save_figure(figure4(grid, bayesopt, args.bins), args.out):
     print(path)
   return 0

@@ -21,7 +21,7 @@ Ratios are of the window means (mean P over mean v), not means of per-step
 ratios, as in the paper. Where v <= 0 they are inf.
 
 `evaluate` steps the dm_env environment with any `policy(timestep) ->
-action`; `snake_suite.batched` computes the same figures for many gaits at
+action`; `snake_suite.agents.gait_engine` computes the same figures for many gaits at
 once with `mujoco.rollout`. Both hand their per-step velocities and joint
 powers to `summarise`, so the figures are defined in one place. Results are
 table rows (`RESULT_COLUMNS`, units in the names), written by `write_table`.
@@ -39,8 +39,8 @@ import dm_env
 import numpy as np
 import pandas as pd
 
-from snake_suite import energy
-from snake_suite import snake as snake_task
+from snake_suite.physics import energy
+from snake_suite.tasks import snake
 from snake_suite import suite
 
 EPISODE_STEPS = 1000  # the paper's test run.
@@ -270,7 +270,7 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
   for k in range(steps):
     try:
       timestep = env.step(policy(timestep))
-    except snake_task.SimulationDivergedError:
+    except snake.SimulationDivergedError:
       diverged = True
       break
     velocity[k] = task.last_velocity

@@ -8,7 +8,7 @@
     snake-suite bench-record --steps 1000 --repeats 5
 
 The controllers come from other modules, imported only when asked for:
-`snake_suite.agents.GaitEquation` and `snake_suite.agents.ppo`
+`snake_suite.agents.GaitEquation` and `snake_suite.agents.ppo.policy`
 (`load_pretrained`, `load_policy`).
 """
 
@@ -23,9 +23,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from snake_suite import evaluation
-from snake_suite import recording
-from snake_suite import video
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import recording
+from snake_suite.reporting import video
 from snake_suite.agents import gait
 
 DEFAULT_TARGET_VELOCITY = 0.15  # m/s, the speed of the paper's comparison.
@@ -102,12 +102,12 @@ def most_efficient_gait(table: str | os.PathLike, target_velocity: float,
     FileNotFoundError: No such table.
     ValueError: Missing columns, or no gait within the tolerance.
   """
-  from snake_suite import ppo_figures  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import ppo_figures  # pylint: disable=g-import-not-at-top
   columns = _import('snake_suite.agents.gait', 'PARAMETER_COLUMNS', '--grid')
   tolerance = ppo_figures.SPEED_TOLERANCE if tolerance is None else tolerance
   if str(table) == 'shipped':
-    from snake_suite import baselines  # pylint: disable=g-import-not-at-top
-    rows = baselines.load_baseline_table('grid')
+    from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
+    rows = tables.load_baseline_table('grid')
   elif not pathlib.Path(table).is_file():
     raise FileNotFoundError(f'No results table at {table}.')
   else:

@@ -1,7 +1,7 @@
 """The shipped gait-equation baselines: grid search and BO result tables.
 
-    from snake_suite import baselines
-    grid = baselines.load_baseline_table('grid')
+    from snake_suite.protocol import tables
+    grid = tables.load_baseline_table('grid')
 
 The tables were produced by `snake-suite grid-search` and `snake-suite
 bayesopt` on the default model; `baseline_metadata()` holds the commands,
@@ -20,7 +20,7 @@ import shutil
 import pandas as pd
 
 import snake_suite
-from snake_suite import evaluation
+from snake_suite.protocol import evaluation
 
 PACKAGE_FOLDER = 'pretrained'
 TABLES = {

@@ -44,8 +44,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from snake_suite import evaluation
-from snake_suite import snake as snake_task
+from snake_suite.protocol import evaluation
+from snake_suite.tasks.snake import snake_reward
 
 APP_ID = 'snake_suite'
 COMPARE_OFFSET = (0.0, 2.0, 0.0)  # m between two snakes of one recording.
@@ -288,7 +288,7 @@ def episode_from_states(env, qpos: np.ndarray, velocity: np.ndarray,
       env.task.target_velocity if target_velocity is None else
       target_velocity, dtype=np.float64), (steps,))
   velocity = np.asarray(velocity, dtype=np.float64)
-  reward = np.array([snake_task.snake_reward(t, v, p)
+  reward = np.array([snake_reward(t, v, p)
                      for t, v, p in zip(target, velocity, p_hat)])
   return Episode(
       geometry=SnakeGeometry.from_snake(snake), body_pos=np.stack(xpos),

@@ -8,8 +8,8 @@ saved with the model, and bootstrapping at time limits: a dm_env episode
 that ends LAST with discount 1 was cut by the clock, not finished, so its
 last reward is followed by `gamma * V(final observation)`.
 
-The training loop, checkpoints and the `train` command are in `ppo_train`;
-the parallel environments in `rollout_workers`.
+The training loop and checkpoints are in `ppo.train`;
+the parallel environments in `ppo.workers`.
 
     from snake_suite.agents import ppo
     policy = ppo.load_pretrained()      # policy(timestep) -> action
@@ -31,7 +31,7 @@ import torch
 from torch import nn
 from torch.distributions.normal import Normal
 
-from snake_suite import snake
+from snake_suite.tasks import snake
 
 OBS_DIM = 26  # the paper's observation (Table 2).
 ACT_DIM = 8  # one servo target per joint.
@@ -482,7 +482,7 @@ def export_policy(state: dict[str, Any], out_dir: str | os.PathLike,
   """Writes the small shippable policy: weights + normaliser + config json.
 
   Args:
-    state: A training state (as saved by `ppo_train`).
+    state: A training state (as saved by `ppo.train`).
     out_dir: Folder for `ppo_policy.pt` and `ppo_policy.json`.
     summary: Plain data for the json (training command, log summary).
 

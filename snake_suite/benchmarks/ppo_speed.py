@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from snake_suite.agents import ppo
-from snake_suite.agents import ppo_train
 
 # (num_workers, envs_per_worker) layouts of the worker measurement; each has
 # 16 copies, the default batch of 16 x 128 steps.
@@ -50,7 +49,7 @@ def measure_collection(layouts=LAYOUTS, rounds: int = 3,
     for workers, per_worker in layouts:
       config = ppo.PPOConfig(num_workers=workers, envs_per_worker=per_worker,
                              num_steps=steps_per_round, seed=seed)
-      trainer = ppo_train.Trainer(config)
+      trainer = ppo.train.Trainer(config)
       pool = trainer.make_workers()
       trainer.attach(pool)
       trainers[(workers, per_worker)] = trainer
@@ -87,9 +86,9 @@ def _make_sb3(config: ppo.PPOConfig, total_steps: int):
   from stable_baselines3 import PPO  # pylint: disable=g-import-not-at-top
   from stable_baselines3.common import monitor  # pylint: disable=g-import-not-at-top
   from stable_baselines3.common import vec_env  # pylint: disable=g-import-not-at-top
-  from snake_suite import gym_env  # pylint: disable=g-import-not-at-top
+  from snake_suite.wrappers import gym_env  # pylint: disable=g-import-not-at-top
 
-  schedule = ppo_train.target_schedule(config)
+  schedule = ppo.train.target_schedule(config)
   n = config.num_envs
 
   def make(i):
@@ -205,7 +204,7 @@ def compare_training(config: ppo.PPOConfig, steps: int, chunk: int,
     ratios; after each piece the returns of all, at the same step count.
   """
   config = dataclasses.replace(config, total_timesteps=steps)
-  trainer = ppo_train.Trainer(config)
+  trainer = ppo.train.Trainer(config)
   sb3 = {'sb3': (_make_sb3(config, steps), config)}
   if anchor:
     anchor_config = dataclasses.replace(config, **SB3_ANCHOR)
@@ -221,7 +220,7 @@ def compare_training(config: ppo.PPOConfig, steps: int, chunk: int,
         trainer.train(progress=False, workers=workers,
                       until_update=-(-target // config.batch_size))
       point = {'steps': target, 'ours_return': _none_if_nan(
-          ppo_train.last_episode_return(trainer.log))}
+          ppo.train.last_episode_return(trainer.log))}
       for name, (model, model_config) in sb3.items():
         with clocks[name]:
           model.learn(total_timesteps=target - model.num_timesteps,
@@ -287,7 +286,7 @@ def _markdown(collection, training, config) -> str:
 
 
 def _bench_command(args) -> int:
-  config, _ = ppo_train.config_from_args(args)
+  config, _ = ppo.train.config_from_args(args)
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   collection = measure_collection(rounds=args.rounds)
@@ -319,5 +318,5 @@ def add_subparser(subparsers) -> None:
                            'minibatch 64 (the issue\'s anchor)')
   parser.add_argument('--rounds', type=int, default=3,
                       help='rounds of the worker measurement')
-  ppo_train.add_config_arguments(parser)
+  ppo.train.add_config_arguments(parser)
   parser.set_defaults(func=_bench_command)

@@ -18,7 +18,7 @@ import time
 import mujoco
 import numpy as np
 
-from snake_suite import evaluation
+from snake_suite.protocol import evaluation
 from snake_suite import suite
 from snake_suite.agents import gait
 

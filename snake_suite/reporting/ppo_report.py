@@ -30,9 +30,9 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from snake_suite import evaluation
-from snake_suite import figures
-from snake_suite import ppo_figures
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import figures
+from snake_suite.reporting import ppo_figures
 
 # The paper's evaluation speeds: 0.025 to 0.25 m/s in steps of 0.005 (the
 # paper calls them 45; the closed range holds 46, all evaluated here).
@@ -55,14 +55,14 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
 
   A shipped table that is missing gives None; a path given must exist.
   """
-  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
+  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
   tables = []
   for name, path in (('grid', grid), ('bayesopt', bayesopt)):
     if path is not None:
       tables.append(evaluation.read_table(path))
       continue
     try:
-      tables.append(baselines.load_baseline_table(name))
+      tables.append(tables.load_baseline_table(name))
     except FileNotFoundError:
       tables.append(None)
   return tuple(tables)

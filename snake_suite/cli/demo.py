@@ -11,7 +11,8 @@ import argparse
 
 import numpy as np
 
-from snake_suite import energy, suite
+from snake_suite import suite
+from snake_suite.physics import energy
 
 # The grid's most efficient gait near 0.15 m/s (README, Figure 4), so that
 # the demo's velocity reward against v_t = 0.15 m/s means something: the

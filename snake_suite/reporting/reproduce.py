@@ -36,7 +36,8 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from snake_suite import evaluation, figures
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import figures
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
 HEADLINE_VELOCITY = 0.15  # m/s
@@ -95,14 +96,14 @@ def shipped_artefacts() -> Artefacts:
     ValueError: The shipped tables or policy were made on another robot
       than the default one (their model fingerprints differ).
   """
-  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
+  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
   from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
   check_shipped_model()
   return Artefacts(
       policy=ppo.load_pretrained(), policy_name='ppo:pretrained',
-      grid=baselines.load_baseline_table('grid'),
-      bayesopt=baselines.load_baseline_table('bayesopt'),
-      provenance={'source': 'shipped', **baselines.baseline_metadata()})
+      grid=tables.load_baseline_table('grid'),
+      bayesopt=tables.load_baseline_table('bayesopt'),
+      provenance={'source': 'shipped', **tables.baseline_metadata()})
 
 
 def check_shipped_model() -> str:
@@ -111,10 +112,10 @@ def check_shipped_model() -> str:
   Raises:
     ValueError: Naming the artefact that belongs to another robot.
   """
-  from snake_suite import baselines  # pylint: disable=g-import-not-at-top
+  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
   from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
   current = evaluation.model_fingerprint(evaluation.make_environment())
-  meta = baselines.baseline_metadata()
+  meta = tables.baseline_metadata()
   found = {'grid table': meta['grid']['settings'].get('model_sha256'),
            'BO tables': meta['bayesopt']['settings'].get('model_sha256'),
            'PPO policy': ppo.pretrained_metadata().get('model_sha256')}
@@ -130,7 +131,7 @@ def check_shipped_model() -> str:
 def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
                       progress: bool = True) -> Artefacts:
   """Runs grid search, BO and PPO training into `work` (each resumable)."""
-  from snake_suite.agents import bayesopt, gait, ppo, ppo_train, search  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import bayesopt, gait, ppo, search  # pylint: disable=g-import-not-at-top
   protocol = dict(steps=budget.steps, skip=budget.skip, seed=seed)
   stages = tqdm.tqdm(total=3, desc='reproduce --full', unit='stage',
                      disable=not progress, position=0)
@@ -149,11 +150,11 @@ def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
   stages.set_postfix_str('PPO training')
   config = ppo.PPOConfig(total_timesteps=budget.ppo_timesteps,
                          **budget.ppo_overrides)
-  ppo_train.run(config, work / 'ppo', progress=progress)
+  ppo.train.run(config, work / 'ppo', progress=progress)
   stages.update()
   stages.close()
   return Artefacts(
-      policy=ppo.load_policy(work / 'ppo' / ppo_train.CHECKPOINT),
+      policy=ppo.load_policy(work / 'ppo' / ppo.train.CHECKPOINT),
       policy_name=f'ppo:{work / "ppo"}', grid=grid, bayesopt=bo,
       provenance={'source': f'computed in {work}',
                   'budget': _jsonable(dataclasses.asdict(budget))})
@@ -180,8 +181,8 @@ def estimate_seconds(budget: Budget, env_steps_per_s: float,
 # --- The report --------------------------------------------------------------
 
 def _targets(budget: Budget) -> tuple[float, ...]:
-  from snake_suite import ppo_eval  # pylint: disable=g-import-not-at-top
-  return tuple(budget.targets or ppo_eval.TARGET_VELOCITIES)
+  from snake_suite.reporting import ppo_report  # pylint: disable=g-import-not-at-top
+  return tuple(budget.targets or ppo_report.TARGET_VELOCITIES)
 
 
 def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
@@ -194,12 +195,12 @@ def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
     change of velocity or power against the tables (0 when the tables came
     from this model and protocol).
   """
-  from snake_suite import batched  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import gait_engine  # pylint: disable=g-import-not-at-top
   from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
   tables = [t for t in (grid, bayesopt) if t is not None]
   shipped = figures.lower_envelope(pd.concat(tables, ignore_index=True))
   params = shipped[[gait.PARAMETER_COLUMNS[p] for p in gait.PARAMETERS]]
-  with batched.BatchedEngine(steps=budget.steps, skip=budget.skip,
+  with gait_engine.BatchedEngine(steps=budget.steps, skip=budget.skip,
                              seed=seed) as engine:
     fresh = engine.evaluate(params.reset_index(drop=True))
   drift = 0.0
@@ -262,7 +263,7 @@ def headline(comparison: pd.DataFrame) -> dict:
 def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
                 path: pathlib.Path, seed: int = 0) -> list[str]:
   """Records PPO and the best gait at 0.05 and 0.25 m/s into one .rrd."""
-  from snake_suite import recording, replay  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import recording, replay  # pylint: disable=g-import-not-at-top
   from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
   episodes = {}
   for v in RECORD_VELOCITIES:
@@ -301,11 +302,11 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                  seed: int = 0, record: bool = True,
                  progress: bool = True) -> dict:
   """Evaluates, draws and writes the report folder; returns the headline."""
-  from snake_suite import ppo_figures  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import ppo_figures  # pylint: disable=g-import-not-at-top
   out.mkdir(parents=True, exist_ok=True)
   started = time.perf_counter()
-  from snake_suite import ppo_eval  # pylint: disable=g-import-not-at-top
-  ppo_rows = ppo_eval.evaluate_policy(
+  from snake_suite.reporting import ppo_report  # pylint: disable=g-import-not-at-top
+  ppo_rows = ppo_report.evaluate_policy(
       artefacts.policy, artefacts.policy_name, _targets(budget), seed=seed,
       steps=budget.steps, skip=budget.skip, progress=progress)
   envelope, drift = fresh_envelope(artefacts.grid, artefacts.bayesopt,
@@ -329,7 +330,7 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                       str(out / 'figure5'))
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
                           seed) if record else [])
-  from snake_suite import claims as claims_lib  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import claims as claims_lib  # pylint: disable=g-import-not-at-top
   gait_types = {v: claims_lib.gait_type(artefacts.policy, v, budget.steps,
                                         budget.skip, seed)
                 for v in claims_lib.GAIT_TYPE_VELOCITIES}
@@ -361,7 +362,7 @@ def _cpu_count() -> int:
 
 
 def _markdown(summary: dict, comparison: pd.DataFrame, claims) -> str:
-  from snake_suite import claims as claims_lib  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import claims as claims_lib  # pylint: disable=g-import-not-at-top
   low, high = summary['paper_saving_pct']
   return f"""# snake_suite: reproduction of Bing et al. (IJCAI 2019)
 
@@ -464,8 +465,8 @@ def _main(args: argparse.Namespace) -> int:
 
 def _estimate_text(budget: Budget) -> str:
   """Measures throughputs briefly and extrapolates every stage."""
-  from snake_suite import bench  # pylint: disable=g-import-not-at-top
-  env_rate = bench.bench_env(steps=100, rounds=1).env_steps_per_s
+  from snake_suite.benchmarks import env_speed  # pylint: disable=g-import-not-at-top
+  env_rate = env_speed.bench_env(steps=100, rounds=1).env_steps_per_s
   # Two rollout threads run about 2x one environment's raw physics; PPO
   # collects with the environment plus policy work (README, "Speed").
   estimate = estimate_seconds(budget, env_rate, 2.0 * env_rate,

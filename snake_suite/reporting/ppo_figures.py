@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from snake_suite import evaluation
-from snake_suite import figures
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import figures
 
 FIGURE5_VELOCITY = 0.25  # m/s, the paper's Figure 5.
 # Gait-equation sets within this of the speed count as "at that speed".

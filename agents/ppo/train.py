@@ -31,9 +31,9 @@ import numpy as np
 import torch
 import tqdm
 
-from snake_suite import snake
-from snake_suite.agents import ppo
-from snake_suite.agents import rollout_workers
+from snake_suite.tasks import snake
+from snake_suite.agents.ppo import policy
+from snake_suite.agents.ppo import workers
 from snake_suite.agents import search
 
 CHECKPOINT = 'checkpoint.pt'
@@ -50,14 +50,14 @@ LOG_FIELDS = ('update', 'global_step', 'episodes', 'time_s', 'sps',
               'explained_variance', 'action_std')
 
 
-def _env_spec(config: ppo.PPOConfig) -> rollout_workers.EnvSpec:
-  return rollout_workers.EnvSpec(
+def _env_spec(config: policy.PPOConfig) -> workers.EnvSpec:
+  return workers.EnvSpec(
       'snake', 'track_velocity',
       (('episode_steps', config.episode_steps),))
 
 
-def target_schedule(config: ppo.PPOConfig) -> rollout_workers.TargetSchedule:
-  return rollout_workers.TargetSchedule(
+def target_schedule(config: policy.PPOConfig) -> workers.TargetSchedule:
+  return workers.TargetSchedule(
       config.schedule, config.warmup_episodes, config.warmup_velocity)
 
 
@@ -69,18 +69,18 @@ class Trainer:
     state: A loaded checkpoint to resume from, or None for a fresh run.
   """
 
-  def __init__(self, config: ppo.PPOConfig,
+  def __init__(self, config: policy.PPOConfig,
                state: dict[str, Any] | None = None):
     self.config = config
     # Thread count first: results (even of the orthogonal init) depend on it.
     torch.set_num_threads(config.torch_threads)
     torch.manual_seed(config.seed)
     self.generator = torch.Generator().manual_seed(config.seed)
-    self.agent = ppo.Agent(config)
+    self.agent = policy.Agent(config)
     self.optimizer = torch.optim.Adam(self.agent.parameters(),
                                       lr=config.learning_rate, eps=1e-5)
-    self.obs_rms = ppo.RunningMeanStd((ppo.OBS_DIM,))
-    self.ret_rms = ppo.RunningMeanStd(())
+    self.obs_rms = policy.RunningMeanStd((policy.OBS_DIM,))
+    self.ret_rms = policy.RunningMeanStd(())
     self.update = 0
     self.global_step = 0
     self.episodes = 0
@@ -128,14 +128,14 @@ class Trainer:
     """Normalises (updating the statistics) and samples actions."""
     if self.config.norm_obs:
       self.obs_rms.update(obs)
-    nobs = torch.from_numpy(ppo.normalize_obs(obs, self.obs_rms, self.config))
+    nobs = torch.from_numpy(policy.normalize_obs(obs, self.obs_rms, self.config))
     with torch.no_grad():
       action, logprob, _, value = self.agent.get_action_and_value(
           nobs, generator=self.generator)
     return nobs, action, logprob, value.view(-1)
 
   def _value(self, obs: np.ndarray) -> np.ndarray:
-    nobs = torch.from_numpy(ppo.normalize_obs(obs, self.obs_rms, self.config))
+    nobs = torch.from_numpy(policy.normalize_obs(obs, self.obs_rms, self.config))
     with torch.no_grad():
       return self.agent.get_value(nobs).view(-1).numpy().astype(np.float64)
 
@@ -149,7 +149,7 @@ class Trainer:
     scaled = reward / np.sqrt(self.ret_rms.var + 1e-8)
     return np.clip(scaled, -self.config.clip_reward, self.config.clip_reward)
 
-  def attach(self, workers: rollout_workers.RolloutWorkers) -> None:
+  def attach(self, workers: workers.RolloutWorkers) -> None:
     """Starts fresh episodes in `workers`; `collect` steps them next."""
     self._workers = workers
     self._obs = workers.reset()
@@ -161,8 +161,8 @@ class Trainer:
     c, workers, obs = self.config, self._workers, self._obs
     n = workers.num_envs
     shape = (c.num_steps, n)
-    b_obs = torch.zeros(shape + (ppo.OBS_DIM,))
-    b_actions = torch.zeros(shape + (ppo.ACT_DIM,))
+    b_obs = torch.zeros(shape + (policy.OBS_DIM,))
+    b_actions = torch.zeros(shape + (policy.ACT_DIM,))
     b_logprobs, b_values = torch.zeros(shape), torch.zeros(shape)
     rewards, ends, discounts, final_values = (np.zeros(shape) for _ in range(4))
     raw_rewards, velocity_error, power = (np.zeros(shape) for _ in range(3))
@@ -188,12 +188,12 @@ class Trainer:
       obs = out.obs
     self._obs = obs
     next_value = self._value(obs)
-    advantages, returns = ppo.compute_gae(
+    advantages, returns = policy.compute_gae(
         rewards, b_values.numpy().astype(np.float64), ends, discounts,
         final_values, next_value, c.gamma, c.gae_lambda)
     batch = {
-        'obs': b_obs.reshape(-1, ppo.OBS_DIM),
-        'actions': b_actions.reshape(-1, ppo.ACT_DIM),
+        'obs': b_obs.reshape(-1, policy.OBS_DIM),
+        'actions': b_actions.reshape(-1, policy.ACT_DIM),
         'logprobs': b_logprobs.reshape(-1),
         'values': b_values.reshape(-1),
         'advantages': torch.from_numpy(advantages.reshape(-1)).float(),
@@ -208,16 +208,16 @@ class Trainer:
     }
     return batch, stats
 
-  def make_workers(self) -> rollout_workers.RolloutWorkers:
+  def make_workers(self) -> workers.RolloutWorkers:
     """Worker processes for this run, starting at the next episode index."""
     c = self.config
-    return rollout_workers.RolloutWorkers(
+    return workers.RolloutWorkers(
         _env_spec(c), c.num_workers, c.envs_per_worker, c.seed,
         first_episode=self.episodes, target_schedule=target_schedule(c))
 
   def train(self, out_dir: pathlib.Path | None = None, progress: bool = True,
             on_update: Callable[['Trainer'], None] | None = None,
-            workers: rollout_workers.RolloutWorkers | None = None,
+            workers: workers.RolloutWorkers | None = None,
             until_update: int | None = None) -> None:
     """Runs updates until the budget is spent; checkpoints into out_dir.
 
@@ -250,7 +250,7 @@ class Trainer:
           self.optimizer.param_groups[0]['lr'] = frac * c.learning_rate
         batch, stats = self.collect()
         collected = time.perf_counter()
-        losses = ppo.ppo_update(self.agent, self.optimizer, batch, c,
+        losses = policy.ppo_update(self.agent, self.optimizer, batch, c,
                                 self.generator)
         done = time.perf_counter()
         self.update += 1
@@ -273,7 +273,7 @@ class Trainer:
           _append_csv(out_dir / LOG_CSV, self.log[-1])
           if (self.update % c.checkpoint_every == 0
               or self.update == c.num_updates):
-            ppo.save_checkpoint(out_dir / CHECKPOINT, self.state_dict())
+            policy.save_checkpoint(out_dir / CHECKPOINT, self.state_dict())
         if on_update is not None:
           on_update(self)
     finally:
@@ -357,7 +357,7 @@ def log_summary(log: list[dict[str, float]], window: int = 20) -> dict:
   }
 
 
-def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
+def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
         overrides: dict[str, Any] | None = None, progress: bool = True,
         command: str | None = None) -> Trainer:
   """Starts or resumes the run in `out_dir`; returns the finished Trainer.
@@ -371,7 +371,7 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
     command: The command line, recorded in the exported policy's json.
 
   Raises:
-    ppo.CheckpointError: Unreadable or incompatible checkpoint, or overrides
+    policy.CheckpointError: Unreadable or incompatible checkpoint, or overrides
       that contradict it.
   """
   out_dir = pathlib.Path(out_dir)
@@ -383,13 +383,13 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
     stale.unlink()
   state = None
   if checkpoint.exists():
-    state = ppo.load_checkpoint(checkpoint)
+    state = policy.load_checkpoint(checkpoint)
     saved = state['config']
     for key, value in (overrides or {}).items():
       if key in RESUMABLE_OVERRIDES:
         setattr(saved, key, value)
       elif getattr(saved, key) != value:
-        raise ppo.CheckpointError(
+        raise policy.CheckpointError(
             f'{checkpoint}: saved run has {key}={getattr(saved, key)!r}, '
             f'the command asks for {value!r}; use another --out or drop '
             'the flag.')
@@ -397,12 +397,12 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
     for key in ('agent', 'optimizer', 'ret_rms', 'rng', 'update',
                 'global_step', 'episodes', 'elapsed', 'log'):
       if key not in state:
-        raise ppo.CheckpointError(f'{checkpoint}: not a training checkpoint '
+        raise policy.CheckpointError(f'{checkpoint}: not a training checkpoint '
                                   f'(no {key!r}).')
   try:
     trainer = Trainer(config, state)
   except (RuntimeError, ValueError, KeyError, TypeError) as e:
-    raise ppo.CheckpointError(f'{checkpoint}: does not fit this code '
+    raise policy.CheckpointError(f'{checkpoint}: does not fit this code '
                               f'({type(e).__name__}: {e}).') from e
   if state is not None:
     # Updates after the last checkpoint were lost with the process.
@@ -430,7 +430,7 @@ def run(config: ppo.PPOConfig, out_dir: str | pathlib.Path,
              'model_sha256': search.model_sha256(config.episode_steps,
                                                  config.seed, None),
              'load_average_at_end': list(os.getloadavg())}
-  ppo.export_policy(trainer.state_dict(), out_dir, summary)
+  policy.export_policy(trainer.state_dict(), out_dir, summary)
   return trainer
 
 
@@ -476,8 +476,8 @@ _PARSERS = {'int': int, 'float': float, 'bool': _parse_bool,
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
   """One flag per PPOConfig field (`--learning-rate`), default = unset."""
-  docs = field_docs(ppo.PPOConfig)
-  for f in dataclasses.fields(ppo.PPOConfig):
+  docs = field_docs(policy.PPOConfig)
+  for f in dataclasses.fields(policy.PPOConfig):
     parser.add_argument('--' + f.name.replace('_', '-'), dest=f.name,
                         type=_PARSERS[f.type], default=None,
                         help=f'{docs.get(f.name, "")} (default: {f.default})')
@@ -486,9 +486,9 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace):
   """(PPOConfig, the explicitly set fields) from parsed flags."""
   overrides = {f.name: getattr(args, f.name)
-               for f in dataclasses.fields(ppo.PPOConfig)
+               for f in dataclasses.fields(policy.PPOConfig)
                if getattr(args, f.name, None) is not None}
-  return ppo.PPOConfig(**overrides), overrides
+  return policy.PPOConfig(**overrides), overrides
 
 
 def _train_command(args: argparse.Namespace) -> int:
@@ -513,8 +513,8 @@ def add_subparser(subparsers) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-  """`python -m snake_suite.agents.ppo_train --out DIR ...` (= `train`)."""
-  parser = argparse.ArgumentParser(prog='snake_suite.agents.ppo_train')
+  """`python -m snake_suite.agents.ppo.train --out DIR ...` (= `train`)."""
+  parser = argparse.ArgumentParser(prog='snake_suite.agents.ppo.train')
   subparsers = parser.add_subparsers(dest='command', required=True)
   add_subparser(subparsers)
   args = parser.parse_args(['train'] + list(sys.argv[1:] if argv is None

@@ -15,7 +15,7 @@ steering input and action at once (`gait.actions`). It mirrors
   its power |qfrc_actuator dphi| is read after it; a step's power is the
   substep mean (`snake.substep_mean_power`);
 * velocities, the target point and the heading error come from
-  `snake_suite.kinematics`, the functions the task uses.
+  `snake_suite.physics.kinematics`, the functions the task uses.
 
 So the two engines agree to rounding (tested: 1e-9 relative). A set whose
 simulation trips a MuJoCo instability warning stops there and is flagged
@@ -36,16 +36,16 @@ import numpy as np
 import pandas as pd
 from mujoco import rollout as mj_rollout
 
-from snake_suite import evaluation
-from snake_suite import kinematics
-from snake_suite import snake as snake_task
+from snake_suite.protocol import evaluation
+from snake_suite.physics import kinematics
+from snake_suite.tasks import snake
 from snake_suite.agents import gait
 
 DEFAULT_THREADS = 2  # the cores of the reference machine.
 DEFAULT_CHUNK = 32  # parameter sets simulated side by side.
 CONTROLLER = 'gait_equation'  # `controller` column of the rows.
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_INSTABILITY = snake_task.INSTABILITY_WARNINGS
+_INSTABILITY = snake.INSTABILITY_WARNINGS
 # Grid sets the benchmark draws from, reproducibly.
 _BENCH_SEED = 0
 
@@ -247,7 +247,7 @@ class BatchedEngine:
           continue
         data = datas[b]
         data.ctrl[:] = ctrl[b]  # actuators are the snake's, in joint order.
-        snake_task.step_substeps(model, data, signed[b])
+        snake.step_substeps(model, data, signed[b])
         gather(b, data)
 
     slices = [range(lo, hi) for lo, hi in _split(batch, self._nthread)]
@@ -274,7 +274,7 @@ class BatchedEngine:
           start_com, com, unit, self._dt)[alive]
       head_progress[alive, k] = kinematics.head_progress(
           start_centre, sites[:, 2, :2], target, self._dt)[alive]
-      joint_power[alive, k] = snake_task.substep_mean_power(
+      joint_power[alive, k] = snake.substep_mean_power(
           signed[alive][:, :, ids.dof])
       if not alive.any():
         break

@@ -34,10 +34,10 @@ from dm_control.composer.observation import observable
 from dm_control.rl import control
 from dm_control.utils import containers
 
-from snake_suite import energy
-from snake_suite import kinematics
-from snake_suite.models import arena as arena_lib
-from snake_suite.models import snake as snake_lib
+from snake_suite.physics import energy
+from snake_suite.physics import kinematics
+from snake_suite.models.arena import Floor
+from snake_suite.models import robot
 
 SUITE = containers.TaggedTasks()
 
@@ -48,7 +48,7 @@ INSTABILITY_WARNINGS = np.array([
 
 CONTROL_TIMESTEP = 0.05  # s, the paper's 50 ms per step.
 EPISODE_STEPS = 1000  # control steps per episode.
-ACTION_LIMIT = snake_lib.ACTION_LIMIT  # the paper's action range +-1.5.
+ACTION_LIMIT = robot.ACTION_LIMIT  # the paper's action range +-1.5.
 TRAINING_SCHEDULE = (0.05, 0.10, 0.15, 0.20, 0.25)  # m/s, per episode.
 A1 = 0.2  # m/s: r_v reaches 0 at |v_t - v| = a1.
 A2 = 0.2  # shape exponent of r_v.
@@ -99,8 +99,8 @@ class TrackVelocity(composer.Task):
   """
 
   def __init__(self,
-               snake: snake_lib.Snake | None = None,
-               arena: arena_lib.Floor | None = None,
+               snake: robot.Snake | None = None,
+               arena: Floor | None = None,
                target_velocity: float | None = None,
                schedule: Sequence[float] = TRAINING_SCHEDULE,
                schedule_mode: str = 'cycle',
@@ -143,7 +143,7 @@ class TrackVelocity(composer.Task):
       raise ValueError(f'episode_steps must be an integer >= 1, got '
                        f'{episode_steps!r}.')
 
-    self._snake = snake or snake_lib.Snake()
+    self._snake = snake or robot.Snake()
     cfg = self._snake.config
     if physics_timestep is None:
       physics_timestep = cfg.physics_timestep
@@ -152,7 +152,7 @@ class TrackVelocity(composer.Task):
     if not (isinstance(phi_dot_max, (int, float, np.number))
             and np.isfinite(phi_dot_max) and phi_dot_max > 0):
       raise ValueError(f'phi_dot_max must be > 0, got {phi_dot_max!r}.')
-    self._arena = arena or arena_lib.Floor(timestep=physics_timestep)
+    self._arena = arena or Floor(timestep=physics_timestep)
     frame = self._arena.attach(self._snake)
     # The authors' root: free in the plane, may pitch and roll, with the
     # armature and frictionloss every joint of their model has.
@@ -195,7 +195,7 @@ class TrackVelocity(composer.Task):
     return self._arena
 
   @property
-  def snake(self) -> snake_lib.Snake:
+  def snake(self) -> robot.Snake:
     return self._snake
 
   @property
@@ -494,7 +494,7 @@ def track_velocity_torque(random=None, environment_kwargs=None, **task_kwargs):
                    environment_kwargs)
 
 
-SNAKE_KWARGS = frozenset(snake_lib.SnakeConfig.field_names()) | {'preset'}
+SNAKE_KWARGS = frozenset(robot.SnakeConfig.field_names()) | {'preset'}
 
 
 def _split_snake_kwargs(task_kwargs: dict) -> dict:
@@ -509,5 +509,5 @@ def _split_snake_kwargs(task_kwargs: dict) -> dict:
     if 'snake' in rest:
       raise ValueError('Pass either a snake or snake constants '
                        f'{sorted(snake_kwargs)}, not both.')
-    rest['snake'] = snake_lib.Snake(**snake_kwargs)
+    rest['snake'] = robot.Snake(**snake_kwargs)
   return rest

@@ -20,7 +20,7 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-from snake_suite import recording
+from snake_suite.reporting import recording
 
 WIDTH, HEIGHT = 320, 240  # px: Mesa's software EGL renders ~20 frames/s.
 CAMERA_DISTANCE = 3.5  # m from the centre of mass: the 3.15 m snake fits.

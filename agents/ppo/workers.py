@@ -25,7 +25,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from snake_suite import snake, suite
+from snake_suite import suite
+from snake_suite.tasks import snake
 
 # Start method of the worker processes. 'fork' (Gymnasium's AsyncVectorEnv
 # default on Linux) starts in milliseconds and, unlike 'forkserver' and
