@@ -20,7 +20,8 @@ setup(
               'snake_suite.agents.ppo', 'snake_suite.physics',
               'snake_suite.tasks', 'snake_suite.protocol',
               'snake_suite.wrappers', 'snake_suite.reporting',
-              'snake_suite.benchmarks', 'snake_suite.cli'],
+              'snake_suite.benchmarks', 'snake_suite.cli',
+              'snake_suite.utils'],
     package_dir={
         'snake_suite': 'snake_suite',
         'snake_suite.models': 'models',
@@ -29,9 +30,14 @@ setup(
     },
     package_data={'snake_suite': ['pretrained/*']},
     install_requires=[
-        'dm-control>=1.0.20',
+        # SnakeEnvironment's fast step reads composer.Environment's private
+        # stepping state (tests/contracts_test.py checks it against
+        # composer's own step): tested on 1.0.52; below 1.1 because a
+        # minor release may change it (a renamed attribute only makes the
+        # env fall back to composer's step; a changed meaning would not).
+        'dm-control>=1.0.52,<1.1',
         'dm-env>=1.6',
-        'mujoco>=3.2',
+        'mujoco>=4.0.1',  # what dm-control 1.0.52 needs.
         'numpy>=1.26',
         'torch>=2.2',
         'rerun-sdk>=0.41',
@@ -42,7 +48,7 @@ setup(
         'pandas>=2.0',
     ],
     extras_require={
-        'test': ['pytest>=8', 'gymnasium>=1.0', 'imageio>=2.30',
+        'test': ['pytest>=8', 'ruff>=0.6', 'gymnasium>=1.0', 'imageio>=2.30',
                  'imageio-ffmpeg>=0.5', 'ray>=2.9', 'stable-baselines3>=2.3'],
         'ray': ['ray>=2.9'],
         'gym': ['gymnasium>=1.0'],

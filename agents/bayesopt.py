@@ -32,7 +32,17 @@ Choices:
   (seed, study, trial number), so it depends only on the study's history,
   which the database holds. A killed run loses nothing: evaluations asked
   but not told (RUNNING) are evaluated again from their stored parameters
-  (the simulation is deterministic), then the run goes on.
+  (the simulation is deterministic), then the run goes on. A trial killed
+  before all its parameters were stored (inside `ask`) keeps its number
+  and gets the parameters its ask was giving it: its enqueued startup
+  point, the GP's proposal if the sampler had recorded it, else a new
+  proposal from the same seeded sampler on the same history. So a killed
+  and resumed run ends with the same studies and tables as an
+  uninterrupted one (discarding the trial instead would shift the trial
+  numbers, hence the seeds, and lose an enqueued startup point).
+* One run per folder at a time: the run holds the folder's lock
+  (`snake_suite.utils.locks`); two processes telling the same studies
+  would interleave their trials.
 
 Outputs in `--out`: `bayesopt.db` (the studies), `bayesopt_results.csv`
 (every evaluation, the grid's columns plus `study`, `band`, `trial`,
@@ -41,7 +51,7 @@ Outputs in `--out`: `bayesopt.db` (the studies), `bayesopt_results.csv`
 
 from __future__ import annotations
 
-import argparse
+import json
 import os
 import time
 import warnings
@@ -52,10 +62,9 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from snake_suite.agents import gait_engine
+from snake_suite.agents import gait, gait_engine, search
 from snake_suite.protocol import evaluation
-from snake_suite.agents import gait
-from snake_suite.agents import search
+from snake_suite.utils import locks
 
 KIND = 'bayesopt'
 DATABASE = 'bayesopt.db'
@@ -134,6 +143,26 @@ def _distributions(bounds):
           for k in OPTIMISED}
 
 
+# Where GPSampler records a trial's proposal (as JSON in system attributes
+# KEY:0, KEY:1, ...) before the trial's parameters are stored: private to
+# optuna (optuna.samplers._gp.sampler._RELATIVE_PARAMS_KEY, optuna 4-5).
+# Should it move, a trial killed in that window is proposed afresh, and
+# tests/bayesopt_resume_test.py fails.
+_GP_PROPOSAL_KEY = 'gp:relative_params'
+
+
+def _recorded_proposal(system_attrs: Mapping) -> dict:
+  """The GP's proposal recorded with a trial, {} if none (or unreadable)."""
+  parts = []
+  while part := system_attrs.get(f'{_GP_PROPOSAL_KEY}:{len(parts)}'):
+    parts.append(part)
+  try:
+    proposal = json.loads(''.join(parts)) if parts else {}
+  except ValueError:
+    return {}
+  return proposal if isinstance(proposal, dict) else {}
+
+
 def derived_seed(*keys: int) -> int:
   """A 32-bit seed from (seed, study, trial...): independent streams."""
   return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])
@@ -149,6 +178,7 @@ class _Study:
     self.index = self.band = band
     self._seed, self._n_startup, self._n_total = seed, n_startup, n_total
     self._objective = objective
+    self._bounds = dict(bounds)
     self._distributions = _distributions(bounds)
     self._storage = storage
     self.study = optuna.create_study(storage=storage,
@@ -182,10 +212,18 @@ class _Study:
     state = self._optuna.trial.TrialState
     running = self.trials(state.RUNNING)
     if running:
-      return running[0].number, dict(running[0].params)
+      return running[0].number, self._finish_ask(running[0])
     if self.n_complete >= self._n_total:
       return None
-    number = len(self.study.get_trials(deepcopy=False))
+    # The trial `ask` creates gets this number: no trial is RUNNING, and the
+    # only other trials are told or enqueued (startup points, whose
+    # parameters are fixed, so their sampler's seed is never used).
+    self._seed_sampler(len(self.study.get_trials(deepcopy=False)))
+    trial = self.study.ask(self._distributions)
+    return trial.number, dict(trial.params)
+
+  def _seed_sampler(self, number: int) -> None:
+    """A fresh GPSampler for trial `number`: nothing carried between asks."""
     with warnings.catch_warnings():
       # deterministic_objective is experimental; the simulation is exact.
       warnings.simplefilter('ignore',
@@ -193,8 +231,42 @@ class _Study:
       self.study.sampler = self._optuna.samplers.GPSampler(
           seed=derived_seed(self._seed, self.index, number),
           n_startup_trials=self._n_startup, deterministic_objective=True)
-    trial = self.study.ask(self._distributions)
-    return trial.number, dict(trial.params)
+
+  def _finish_ask(self, frozen) -> dict[str, float]:
+    """A RUNNING trial's parameters, completing those a kill left unstored.
+
+    A kill inside `ask` leaves the trial RUNNING with some or none of its
+    parameters. They are stored now as that ask would have stored them, so
+    the trial keeps its number (and later trials their seeds):
+    * an enqueued startup point: its fixed parameters (the point was taken
+      off the queue, so asking anew would skip it);
+    * a GP trial whose proposal GPSampler had recorded: that proposal (the
+      sampler would count the recorded trial as pending and propose
+      elsewhere);
+    * otherwise a new proposal from the sampler the ask had, seeded by the
+      trial's number, on the same history (the trial itself, unfinished and
+      without parameters, is not part of it).
+    """
+    if all(k in frozen.params for k in OPTIMISED):
+      return dict(frozen.params)
+    trial_id = self._storage.get_trial_id_from_study_id_trial_number(
+        self._study_id, frozen.number)
+    proposal = _recorded_proposal(frozen.system_attrs)
+    if 'fixed_params' not in frozen.system_attrs and all(
+        k in frozen.params or k in proposal for k in OPTIMISED):
+      for k in OPTIMISED:
+        if k not in frozen.params:
+          distribution = self._distributions[k]
+          self._storage.set_trial_param(
+              trial_id, k, distribution.to_internal_repr(proposal[k]),
+              distribution)
+    else:
+      self._seed_sampler(frozen.number)
+      trial = self._optuna.trial.Trial(self.study, trial_id)
+      for k in OPTIMISED:  # as `ask` suggests its fixed distributions.
+        trial.suggest_float(k, *self._bounds[k])
+    params = self._storage.get_trial(trial_id).params
+    return {k: params[k] for k in OPTIMISED}
 
   def tell(self, number: int, objective: float, row: Mapping) -> None:
     """Stores the evaluation's row with the trial, then tells the GP."""
@@ -273,6 +345,8 @@ def bayesopt(out_dir: str, *,
 
   Raises:
     ValueError: Bad arguments, or `out_dir` holds a different run.
+    locks.FolderLockedError: Another process is running in `out_dir` (a
+      ValueError).
   """
   check_objective(objective)
   gait.check_convention(convention)
@@ -289,7 +363,26 @@ def bayesopt(out_dir: str, *,
     gait.omega_band(k)  # validates
   settings = bayesopt_settings(bands, convention, n_startup, n_guided,
                                objective, steps, skip, seed, task_kwargs)
-  search.claim_folder(out_dir, KIND, settings)
+  with locks.folder_lock(out_dir):
+    search.claim_folder(out_dir, KIND, settings)
+    return _run_studies(out_dir, settings, nthread=nthread,
+                        executor=executor, address=address,
+                        progress=progress, max_rounds=max_rounds)
+
+
+def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
+                 executor: str, address: str | None, progress: bool,
+                 max_rounds: int | None) -> pd.DataFrame | None:
+  """`bayesopt` in a claimed folder whose lock this process holds.
+
+  Takes the run's parameters from `settings`, the manifest's, so that the
+  run computes exactly what its folder claims.
+  """
+  bands, convention = settings['bands'], settings['convention']
+  n_startup, n_guided = settings['n_startup'], settings['n_guided']
+  objective, seed = settings['objective'], settings['seed']
+  steps, skip = settings['steps'], settings['skip']
+  task_kwargs = settings['task_kwargs']
   import optuna  # pylint: disable=g-import-not-at-top
   optuna.logging.set_verbosity(optuna.logging.WARNING)
   storage = optuna.storages.RDBStorage(
@@ -367,45 +460,3 @@ def best_per_study(table: pd.DataFrame) -> pd.DataFrame:
                    else groups.idxmin()]
   return best.reset_index(drop=True)
 
-
-# --- Command line ------------------------------------------------------------
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'bayesopt', help='Bayesian optimisation of the gait equation, one '
-                       'study per omega band (paper section 4.2; resumable)')
-  search.add_protocol_arguments(parser)
-  parser.add_argument('--bands', type=search.int_list, default=None,
-                      help='comma-separated omega bands 0-11, one study '
-                           'each (default: all 12)')
-  parser.add_argument('--startup', type=int, default=N_STARTUP,
-                      help='exploration evaluations per study')
-  parser.add_argument('--guided', type=int, default=N_GUIDED,
-                      help='GP-guided evaluations per study')
-  parser.add_argument('--objective', choices=sorted(OBJECTIVES),
-                      default='appv',
-                      help="'appv' (default, the paper's purpose), 'cot', "
-                           "'p_over_floor' (minimised), or 'velocity' (the "
-                           "authors' code: maximised head progress)")
-  parser.add_argument('--max-rounds', type=int, default=None,
-                      help='stop after this many rounds (resume later)')
-  parser.set_defaults(func=_main)
-
-
-def _main(args: argparse.Namespace) -> int:
-  table = bayesopt(args.out, bands=ALL_BANDS if args.bands is None
-                   else args.bands, convention=args.convention,
-                   n_startup=args.startup, n_guided=args.guided,
-                   objective=args.objective, steps=args.steps,
-                   skip=args.skip, seed=args.seed, nthread=args.threads,
-                   executor=args.executor, address=args.address,
-                   progress=not args.no_progress, max_rounds=args.max_rounds)
-  if table is None:
-    print(f'partial run saved in {args.out}; rerun the same command to '
-          'resume.')
-    return 0
-  best = best_per_study(table)
-  print(best[['study', 'omega', 'y', 'amplitude_deg', 'lambda_deg',
-              'velocity_mps', 'head_progress_mps', 'power_w',
-              'appv_j_per_m']].to_string(index=False))
-  return 0

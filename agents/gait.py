@@ -41,6 +41,14 @@ from typing import Mapping
 import dm_env
 import numpy as np
 
+__all__ = ['CONTROL_TIMESTEP', 'ACTION_LIMIT', 'JOINT_LIMIT', 'ACTION_PER_RAD',
+    'SOFT_START_RATE', 'STEERING_GAIN_DEG', 'DEFAULT_CTRL_RANGE',
+    'HEADING_KEY', 'REFERENCE_GAIT', 'CONVENTIONS', 'DEFAULT_CONVENTION',
+    'PARAMETERS', 'PARAMETER_COLUMNS', 'GRID_VALUES', 'TABLE1_VALUES',
+    'OMEGA_BAND_WIDTH', 'N_OMEGA_BANDS', 'BO_BOUNDS', 'VALID_RANGES',
+    'TABLE1_RANGES', 'omega_band', 'check_convention', 'check_parameters',
+    'step_time', 'actions', 'is_closed_loop', 'GaitEquation']
+
 CONTROL_TIMESTEP = 0.05  # s per policy call (the task's control step).
 ACTION_LIMIT = 1.5  # the task's action range.
 JOINT_LIMIT = math.pi / 2  # rad, the paper convention's clip of phi.

@@ -24,11 +24,8 @@ simulation trips a MuJoCo instability warning stops there and is flagged
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures
-import json
 import os
-import time
 from typing import Mapping
 
 import mujoco
@@ -36,10 +33,14 @@ import numpy as np
 import pandas as pd
 from mujoco import rollout as mj_rollout
 
-from snake_suite.protocol import evaluation
-from snake_suite.physics import kinematics
-from snake_suite.tasks import snake
 from snake_suite.agents import gait
+from snake_suite.physics import kinematics
+from snake_suite.protocol import evaluation
+from snake_suite.tasks import snake
+from snake_suite.utils import timing
+
+__all__ = ['DEFAULT_THREADS', 'DEFAULT_CHUNK', 'CONTROLLER', 'BatchedEngine',
+    'parameter_arrays', 'bench_params', 'benchmark']
 
 DEFAULT_THREADS = 2  # the cores of the reference machine.
 DEFAULT_CHUNK = 32  # parameter sets simulated side by side.
@@ -354,13 +355,6 @@ def bench_params(n_sets: int,
                        for k, v in gait.GRID_VALUES[convention].items()})
 
 
-def timed(function) -> tuple[float, float]:
-  """(wall seconds, CPU seconds of this process) of one call."""
-  wall, cpu = time.perf_counter(), time.process_time()
-  function()
-  return time.perf_counter() - wall, time.process_time() - cpu
-
-
 def benchmark(n_sets: int = 32, steps: int = evaluation.EPISODE_STEPS,
               repeats: int = 2, chunk_size: int = DEFAULT_CHUNK,
               task_kwargs: Mapping | None = None) -> dict:
@@ -406,7 +400,7 @@ def benchmark(n_sets: int = 32, steps: int = evaluation.EPISODE_STEPS,
   cpu = dict.fromkeys(runs, np.inf)
   for _ in range(repeats):  # interleaved, so that load hits all alike.
     for name, run in runs.items():
-      w, c = timed(run)
+      w, c = timing.timed(run)
       wall[name], cpu[name] = min(wall[name], w), min(cpu[name], c)
   bare_pool.close()
   for engine in engines.values():
@@ -429,27 +423,3 @@ def benchmark(n_sets: int = 32, steps: int = evaluation.EPISODE_STEPS,
       'load_average_1min_at_end': os.getloadavg()[0],
   }
 
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'bench-grid', help='time the batched gait engine (1 vs 2 threads, vs '
-                         'a bare mujoco.rollout)')
-  parser.add_argument('--sets', type=int, default=32,
-                      help='parameter sets per measurement')
-  parser.add_argument('--steps', type=int, default=evaluation.EPISODE_STEPS)
-  parser.add_argument('--repeats', type=int, default=2,
-                      help='interleaved repetitions; the best counts')
-  parser.add_argument('--json', help='also write the figures to this file')
-  parser.set_defaults(func=_bench_main)
-
-
-def _bench_main(args: argparse.Namespace) -> int:
-  result = benchmark(n_sets=args.sets, steps=args.steps, repeats=args.repeats,
-                     chunk_size=max(args.sets, 1))
-  for key, value in result.items():
-    print(f'{key:36s} {value:.3f}' if isinstance(value, float) else
-          f'{key:36s} {value}')
-  if args.json:
-    with open(args.json, 'w', encoding='utf-8') as f:
-      json.dump(result, f, indent=2)
-  return 0

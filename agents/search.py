@@ -10,10 +10,15 @@ CSV per finished chunk of parameter sets under `chunks/`, each written to a
 temporary name and renamed, so a file exists only once complete. Killed at
 any moment and run again with the same arguments, the search skips the
 finished chunks; with different settings in the same folder it refuses.
+A finished chunk is checked before it is trusted (it reads, holds its
+chunk's sets with the expected columns, and its non-diverged rows have
+finite figures); one that fails, say truncated or overwritten by a disk or
+copy error, is recomputed with a warning naming the file and the reason.
 When every chunk is there it writes `grid_results.csv`, the chunks in
 order: the same bytes as an uninterrupted run, since each set's simulation
 depends on its parameters only (not on its chunk, thread or executor).
-One run per folder at a time.
+One run per folder at a time: the run holds the folder's lock
+(`snake_suite.utils.locks`), and a second process is refused at once.
 
 Executors (`--executor`): `local` runs the chunks one after another on the
 engine's rollout threads; `ray` fans them out as Ray tasks (one engine per
@@ -24,12 +29,12 @@ local instance. Ray does the scheduling. This module's executors also serve
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import itertools
 import json
 import os
 import time
+import warnings
 from typing import Iterator, Mapping, Sequence
 
 import mujoco
@@ -38,9 +43,9 @@ import pandas as pd
 import tqdm
 
 import snake_suite
-from snake_suite.agents import gait_engine
+from snake_suite.agents import gait, gait_engine
 from snake_suite.protocol import evaluation
-from snake_suite.agents import gait
+from snake_suite.utils import fileio, locks
 
 MANIFEST = 'manifest.json'
 RUN_LOG = 'runs.json'  # one entry per invocation: wall time, work done.
@@ -54,15 +59,6 @@ _ENGINE_CACHE: dict[str, gait_engine.BatchedEngine] = {}  # per Ray worker.
 
 # --- Files -------------------------------------------------------------------
 
-def write_json(path: str, content) -> None:
-  """Writes JSON atomically (temporary file, then rename)."""
-  tmp = f'{path}.{os.getpid()}.tmp'
-  with open(tmp, 'w', encoding='utf-8') as f:
-    json.dump(content, f, indent=2, sort_keys=True)
-    f.write('\n')
-  os.replace(tmp, path)
-
-
 def _normalised(settings: Mapping) -> dict:
   """Settings as they read back from JSON (tuples become lists)."""
   return json.loads(json.dumps(settings, sort_keys=True))
@@ -75,20 +71,27 @@ def claim_folder(out_dir: str, kind: str, settings: Mapping) -> bool:
     True if the folder already held a run with these settings.
 
   Raises:
-    ValueError: The folder holds a run of another kind or other settings.
+    ValueError: The folder holds a run of another kind or other settings,
+      or its manifest or run log is corrupt.
   """
   os.makedirs(out_dir, exist_ok=True)
   path = os.path.join(out_dir, MANIFEST)
   wanted = {'kind': kind, 'settings': _normalised(settings)}
+  if os.path.exists(os.path.join(out_dir, RUN_LOG)):
+    read_run_log(out_dir)  # corrupt: say so now, not after the run.
   if not os.path.exists(path):
-    if any(name != RUN_LOG for name in os.listdir(out_dir)):
+    # The run log may predate the manifest, and the lock is ours.
+    if any(name not in (RUN_LOG, locks.LOCK_FILE)
+           for name in os.listdir(out_dir)):
       raise ValueError(f'{out_dir} is not empty and has no {MANIFEST}; '
                        'choose an empty or new folder.')
-    write_json(path, {**wanted, 'snake_suite_version':
+    fileio.write_json(path, {**wanted, 'snake_suite_version':
                       snake_suite.__version__})
     return False
-  with open(path, encoding='utf-8') as f:
-    found = json.load(f)
+  found = fileio.read_json(path)
+  if not isinstance(found, dict):
+    raise ValueError(f'{path} is not a run manifest (a JSON object); it is '
+                     'corrupt: delete it or restore it.')
   if found.get('kind') != kind:
     raise ValueError(f'{out_dir} holds a {found.get("kind")!r} run, not '
                      f'{kind!r}; choose another --out.')
@@ -106,16 +109,22 @@ def claim_folder(out_dir: str, kind: str, settings: Mapping) -> bool:
 def log_run(out_dir: str, entry: Mapping) -> None:
   """Appends one invocation's record to the folder's run log."""
   path = os.path.join(out_dir, RUN_LOG)
-  entries = []
-  if os.path.exists(path):
-    with open(path, encoding='utf-8') as f:
-      entries = json.load(f)
-  write_json(path, entries + [dict(entry)])
+  entries = read_run_log(out_dir) if os.path.exists(path) else []
+  fileio.write_json(path, entries + [dict(entry)])
 
 
 def read_run_log(out_dir: str) -> list[dict]:
-  with open(os.path.join(out_dir, RUN_LOG), encoding='utf-8') as f:
-    return json.load(f)
+  """The folder's run log.
+
+  Raises:
+    ValueError: The log is corrupt (named): appending to it would lose it.
+  """
+  path = os.path.join(out_dir, RUN_LOG)
+  entries = fileio.read_json(path)
+  if not isinstance(entries, list):
+    raise ValueError(f'{path} is not a run log (a JSON list); it is '
+                     'corrupt: delete it or restore it.')
+  return entries
 
 
 # --- Executors ---------------------------------------------------------------
@@ -251,14 +260,6 @@ def model_sha256(steps: int, seed: int, task_kwargs: Mapping | None) -> str:
   return evaluation.model_fingerprint(env)
 
 
-def remove_torn_writes(folder: str) -> None:
-  """Deletes temporary files a killed run left (`write_table` names)."""
-  os.makedirs(folder, exist_ok=True)
-  for name in os.listdir(folder):
-    if name.startswith('.') and name.endswith('.tmp'):
-      os.remove(os.path.join(folder, name))
-
-
 def chunk_path(out_dir: str, index: int) -> str:
   return os.path.join(out_dir, CHUNK_FOLDER, _CHUNK_NAME.format(index))
 
@@ -301,6 +302,8 @@ def grid_search(out_dir: str, *,
 
   Raises:
     ValueError: Bad arguments, or `out_dir` holds a different run.
+    locks.FolderLockedError: Another process is running in `out_dir` (a
+      ValueError).
   """
   evaluation.check_protocol(steps, skip)
   if chunk_size < 1:
@@ -313,20 +316,45 @@ def grid_search(out_dir: str, *,
                         convention=convention)
   settings = grid_settings(values, steps, skip, seed, chunk_size, task_kwargs,
                            convention)
-  claim_folder(out_dir, GRID_KIND, settings)
-  remove_torn_writes(os.path.join(out_dir, CHUNK_FOLDER))
+  n_joints = evaluation.protocol_constants(evaluation.make_environment(
+      None, steps, seed, task_kwargs)).n_joints
+  with locks.folder_lock(out_dir):
+    claim_folder(out_dir, GRID_KIND, settings)
+    return _run_grid(out_dir, grid, chunk_columns(n_joints), {
+        'steps': steps, 'skip': skip, 'seed': seed, 'chunk_size': chunk_size,
+        'convention': convention, 'task_kwargs': dict(task_kwargs or {})},
+        nthread=nthread, executor=executor, address=address,
+        progress=progress, max_chunks=max_chunks)
+
+
+def _run_grid(out_dir: str, grid: pd.DataFrame, columns: Sequence[str],
+              engine_kwargs: Mapping, *, nthread: int, executor: str,
+              address: str | None, progress: bool, max_chunks: int | None
+              ) -> pd.DataFrame | None:
+  """`grid_search` in a claimed folder whose lock this process holds."""
+  chunk_size = engine_kwargs['chunk_size']
+  os.makedirs(os.path.join(out_dir, CHUNK_FOLDER), exist_ok=True)
+  fileio.remove_torn_writes(os.path.join(out_dir, CHUNK_FOLDER))
   chunks = [grid.iloc[i:i + chunk_size].reset_index(drop=True)
             for i in range(0, len(grid), chunk_size)]
-  todo = [i for i in range(len(chunks))
-          if not os.path.exists(chunk_path(out_dir, i))]
+  todo = []
+  for i, chunk in enumerate(chunks):
+    path = chunk_path(out_dir, i)
+    if not os.path.exists(path):
+      todo.append(i)
+      continue
+    problem = chunk_problem(path, chunk, columns)
+    if problem is not None:
+      # Deleted now, so that a run stopped before recomputing it (say by
+      # max_chunks) does not report the grid as complete.
+      warnings.warn(f'{path}: {problem}; recomputing it.', stacklevel=3)
+      os.remove(path)
+      todo.append(i)
   done_sets = len(grid) - sum(len(chunks[i]) for i in todo)
   if max_chunks is not None:
     todo = todo[:max_chunks]
   started, start_time = utc_now(), time.perf_counter()
   if todo:
-    engine_kwargs = {'steps': steps, 'skip': skip, 'seed': seed,
-                     'chunk_size': chunk_size, 'convention': convention,
-                     'task_kwargs': dict(task_kwargs or {})}
     runner = make_executor(executor, engine_kwargs, nthread, address)
     bar = tqdm.tqdm(total=len(grid), initial=done_sets, unit='set',
                     desc='grid search', disable=not progress, smoothing=0.1)
@@ -353,78 +381,71 @@ def grid_search(out_dir: str, *,
   return table
 
 
-# --- Command line ------------------------------------------------------------
+def chunk_columns(n_joints: int) -> tuple[str, ...]:
+  """A chunk file's columns, in order, for a snake with `n_joints` joints."""
+  return (('grid_index',) + tuple(gait.PARAMETER_COLUMNS.values()) +
+          ('convention',) + evaluation.result_columns(n_joints))
 
-def _number_list(text: str, kind: type, what: str) -> list:
+
+# Figures every simulated (not diverged) set has finite: NaN or inf there
+# means a damaged file, not a result. (APPV, COT and P/floor may be inf: a
+# gait that does not move forward.)
+_FINITE_COLUMNS = ('velocity_mps', 'head_progress_mps', 'power_w')
+_FILLED_COLUMNS = ('convention', 'controller', 'diverged',
+                   'target_velocity_mps', 'steps', 'skip', 'seed')
+
+
+def chunk_problem(path: str, chunk: pd.DataFrame, columns: Sequence[str]
+                  ) -> str | None:
+  """Why a finished chunk file cannot be trusted, or None if it can.
+
+  Chunk files are written atomically, so a bad one is not a killed write:
+  it was damaged afterwards (a full disk, a partial copy or sync, a stray
+  edit). Accepting it would put short or NaN rows into the grid's table
+  without a word, so each file is checked against what its chunk must hold.
+
+  Args:
+    path: The chunk file.
+    chunk: The chunk's parameter sets (`grid_index` and the parameters).
+    columns: The chunk file's columns (`chunk_columns`).
+  """
   try:
-    return [kind(x) for x in text.split(',') if x.strip()]
-  except ValueError as e:
-    raise argparse.ArgumentTypeError(
-        f'expected comma-separated {what}, got {text!r}') from e
+    table = evaluation.read_table(path)
+  except (OSError, ValueError) as e:  # pandas' parser errors are ValueErrors.
+    return f'unreadable ({type(e).__name__}: {" ".join(str(e).split())})'
+  if list(table.columns) != list(columns):
+    missing = [c for c in columns if c not in table.columns]
+    extra = [c for c in table.columns if c not in columns]
+    if not missing and not extra:
+      return 'not a chunk table (columns out of order)'
+    return (f'not a chunk table (columns missing: {missing}, unexpected: '
+            f'{extra})')
+  if len(table) != len(chunk):
+    return f'{len(table)} rows, expected {len(chunk)}'
+  if not np.array_equal(table['grid_index'].to_numpy(),
+                        chunk['grid_index'].to_numpy()):
+    return "another chunk's grid_index values"
+  for column in gait.PARAMETER_COLUMNS.values():
+    if not np.array_equal(table[column].to_numpy(),
+                          chunk[column].to_numpy()):
+      return f'{column} values other than its grid points'
+  # Never empty in a written row: a row cut short (a truncated file) is.
+  short = table[list(_FILLED_COLUMNS)].isna().any(axis=1).to_numpy()
+  if short.any():
+    return (f'the row of grid_index {table["grid_index"][short].iloc[0]} is '
+            'cut short')
+  if table['diverged'].dtype != bool:
+    return 'diverged is not True or False in every row'
+  finite = [*_FINITE_COLUMNS, *evaluation.profile_columns(
+      evaluation.table_joints(columns))]
+  raw = table.loc[~table['diverged'], finite]
+  # Text in a number column (a damaged file) counts as not finite.
+  values = raw.apply(pd.to_numeric, errors='coerce').to_numpy(np.float64)
+  bad = np.argwhere(~np.isfinite(values))
+  if len(bad):
+    row, column = bad[0]
+    return (f'{finite[column]} is {raw.iat[row, column]} in the '
+            'non-diverged row of grid_index '
+            f'{table.loc[raw.index[row], "grid_index"]}')
+  return None
 
-
-def float_list(text: str) -> list[float]:
-  return _number_list(text, float, 'numbers')
-
-
-def int_list(text: str) -> list[int]:
-  return _number_list(text, int, 'integers')
-
-
-def add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
-  """Arguments every search command shares: protocol and executor."""
-  parser.add_argument('--out', required=True, help='output folder')
-  parser.add_argument('--steps', type=int, default=evaluation.EPISODE_STEPS,
-                      help='control steps per evaluation')
-  parser.add_argument('--skip', type=int, default=evaluation.SKIP_STEPS,
-                      help='leading steps left out')
-  parser.add_argument('--seed', type=int, default=0)
-  parser.add_argument('--threads', type=int, default=gait_engine.DEFAULT_THREADS,
-                      help='rollout threads (local) or local Ray CPUs')
-  parser.add_argument('--executor', choices=EXECUTORS, default='local')
-  parser.add_argument('--address', default=None,
-                      help='address of a running Ray cluster (ray only)')
-  parser.add_argument('--no-progress', action='store_true',
-                      help='hide the progress bar')
-  parser.add_argument('--convention', choices=gait.CONVENTIONS,
-                      default=gait.DEFAULT_CONVENTION,
-                      help="gait equation: the authors' code (default) or "
-                           'the printed equation')
-
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'grid-search', help="evaluate the paper's Table 1 grid of gait-equation "
-                          'parameters (resumable)')
-  add_protocol_arguments(parser)
-  parser.add_argument('--chunk-size', type=int, default=gait_engine.DEFAULT_CHUNK,
-                      help='parameter sets per chunk file')
-  for name, flag in (('omega', '--omega'), ('y', '--y'),
-                     ('amplitude_deg', '--amplitude'),
-                     ('lambda_deg', '--lambda')):
-    parser.add_argument(flag, dest=name, type=float_list, default=None,
-                        help=f'comma-separated {name} values (default: '
-                             "the convention's Table 1)")
-  parser.add_argument('--max-chunks', type=int, default=None,
-                      help='stop after this many chunks (resume later)')
-  parser.set_defaults(func=_grid_main)
-
-
-def _grid_main(args: argparse.Namespace) -> int:
-  grid = gait.GRID_VALUES[args.convention]
-  values = {name: (getattr(args, name) or grid[name])
-            for name in gait.PARAMETERS}
-  table = grid_search(args.out, values=values, convention=args.convention,
-                      steps=args.steps,
-                      skip=args.skip, seed=args.seed,
-                      chunk_size=args.chunk_size, nthread=args.threads,
-                      executor=args.executor, address=args.address,
-                      progress=not args.no_progress,
-                      max_chunks=args.max_chunks)
-  if table is None:
-    print(f'partial run saved in {args.out}; rerun the same command to '
-          'resume.')
-    return 0
-  print(f'{len(table)} sets ({int(table.diverged.sum())} diverged) -> '
-        f'{os.path.join(args.out, GRID_TABLE)}')
-  return 0

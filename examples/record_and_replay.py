@@ -9,10 +9,9 @@ The same with the command line: `snake-suite replay --gait 1.0,0.2,60,60
 
 import argparse
 
-from snake_suite.reporting import recording
-from snake_suite.reporting import replay
 from snake_suite import suite
-from snake_suite.agents import GaitEquation
+from snake_suite.agents import GaitEquation, controllers
+from snake_suite.reporting import recording
 
 
 def main(argv=None):
@@ -25,7 +24,7 @@ def main(argv=None):
   parser.add_argument('--out', default='gait.rrd')
   args = parser.parse_args(argv)
 
-  params = replay.parse_gait(args.gait)
+  params = controllers.parse_gait(args.gait)
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'target_velocity': args.target_velocity, 'random': args.seed})
   episode = recording.record_episode(

@@ -5,9 +5,8 @@
 
 import argparse
 
+from snake_suite.agents import GaitEquation, controllers
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import replay
-from snake_suite.agents import GaitEquation
 
 
 def main(argv=None):
@@ -20,7 +19,7 @@ def main(argv=None):
   parser.add_argument('--seed', type=int, default=0)
   args = parser.parse_args(argv)
 
-  params = replay.parse_gait(args.gait)
+  params = controllers.parse_gait(args.gait)
   policy = GaitEquation(**params)
   result = evaluation.evaluate(policy, args.target_velocity, steps=args.steps,
                                skip=args.skip, seed=args.seed)

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 from dm_control import composer
 
+__all__ = ['PHYSICS_TIMESTEP', 'FLOOR_SIZE', 'FLOOR_FRICTION', 'FLOOR_MARGIN',
+    'Floor']
+
 PHYSICS_TIMESTEP = 0.0125  # s: the authors' 4 substeps per 50 ms step.
 FLOOR_SIZE = 50.0  # m, half-extent: a 1000-step episode covers < 10 m.
 # The authors' floor takes their default geom friction.

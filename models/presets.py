@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+__all__ = ['DEFAULT', 'BING2019', 'LIGHT', 'PRESETS', 'values', 'sources']
+
 DEFAULT = 'bing2019'
 
 # field: (value, source). The sources are documentation, kept next to the

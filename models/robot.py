@@ -29,6 +29,9 @@ from dm_control.composer.observation import observable
 
 from snake_suite.models import presets
 
+__all__ = ['ACTION_LIMIT', 'CAMERA_HEIGHT', 'SnakeConfig', 'Snake',
+    'SnakeObservables']
+
 ACTION_LIMIT = 1.5  # the paper's action range is [-1.5, 1.5].
 CAMERA_HEIGHT = 0.025  # m above the head's front end: the authors' camera.
 

@@ -17,4 +17,6 @@ _os.environ.setdefault('MUJOCO_GL', 'egl')
 __version__ = '0.1.0'
 
 # The shared evaluation protocol, as `snake_suite.evaluate(policy, ...)`.
-from snake_suite.protocol.evaluation import EvalResult, evaluate  # pylint: disable=g-import-not-at-top,wrong-import-position
+from snake_suite.protocol.evaluation import EvalResult, evaluate
+
+__all__ = ['EvalResult', 'evaluate', '__version__']

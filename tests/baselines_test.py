@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
-from snake_suite.protocol import tables
-from snake_suite.protocol import evaluation
-from snake_suite.reporting import figures
 from snake_suite.agents import gait
+from snake_suite.protocol import evaluation, tables
+from snake_suite.protocol.envelope import default_envelope, envelope_power_at
 
 
 def test_grid_table_is_the_full_table1_grid():
@@ -41,10 +40,10 @@ def test_bayesopt_tables_hold_every_evaluation_and_the_best():
 
 
 def test_envelope_of_the_shipped_baselines():
-  envelope = figures.default_envelope()
+  envelope = default_envelope()
   assert len(envelope) > 5
   v = envelope.velocity_mps.to_numpy()
-  assert np.isfinite(figures.envelope_power_at(v[len(v) // 2]))
+  assert np.isfinite(envelope_power_at(v[len(v) // 2]))
 
 
 def test_unknown_table_is_named():

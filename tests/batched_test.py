@@ -4,10 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite.agents import gait_engine
+from snake_suite.agents import GaitEquation, gait, gait_engine
 from snake_suite.protocol import evaluation
-from snake_suite.agents import GaitEquation
-from snake_suite.agents import gait
 
 STEPS, SKIP = 60, 10
 SETS = pd.DataFrame(

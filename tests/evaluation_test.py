@@ -4,9 +4,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from snake_suite.agents import GaitEquation
 from snake_suite.physics import energy
 from snake_suite.protocol import evaluation
-from snake_suite.agents import GaitEquation
 
 STEPS, SKIP = 30, 8
 # A stiff servo without force limit: Euler at 12.5 ms blows up.
@@ -116,3 +116,39 @@ def test_model_fingerprint_follows_the_robot():
   stiffer = evaluation.model_fingerprint(evaluation.make_environment(
       steps=5, task_kwargs={'servo_kp': 40.0}))
   assert base == again != stiffer
+
+
+def test_default_snake_columns_are_the_shipped_ones():
+  profile = tuple(f'power_j{j}_w' for j in range(1, 9))
+  assert evaluation.PROFILE_COLUMNS == profile
+  assert evaluation.RESULT_COLUMNS == (
+      'controller', 'velocity_mps', 'head_progress_mps', 'power_w') + (
+          profile) + ('normalised_power', 'appv_j_per_m', 'cot',
+                      'p_over_floor', 'diverged', 'target_velocity_mps',
+                      'steps', 'skip', 'seed')
+  assert evaluation.result_columns(8) == evaluation.RESULT_COLUMNS
+  assert evaluation.table_joints(evaluation.RESULT_COLUMNS) == 8
+  assert evaluation.table_joints(['power_w', 'power_j10_w', 'omega']) == 10
+  assert evaluation.table_joints(['power_w']) == 0
+
+
+def test_evaluate_profiles_every_joint_of_a_larger_snake(tmp_path):
+  """12 modules, 11 joints: the profile was once cut to the default's 8."""
+  result = evaluation.evaluate(
+      GaitEquation(1.25, 0.1, 120.0, 100.0, n_joints=11), steps=60,
+      skip=10, task_kwargs={'n_modules': 12})
+  assert len(result.power_profile_w) == 11
+  assert np.all(np.isfinite(result.power_profile_w))
+  assert min(result.power_profile_w) > 0  # every joint works.
+  assert sum(result.power_profile_w) == pytest.approx(result.power_w)
+  table = evaluation.results_table([result.as_row('gait_equation')])
+  assert list(table.columns) == list(evaluation.result_columns(11))
+  evaluation.write_table(table, tmp_path / 't.csv')
+  back = evaluation.read_table(tmp_path / 't.csv')
+  pd.testing.assert_frame_equal(back, table)
+  assert evaluation.table_joints(back.columns) == 11
+
+
+def test_summarise_refuses_power_of_another_snake():
+  with pytest.raises(ValueError, match='3 joints, the snake 2'):
+    evaluation.summarise(np.ones(4), np.ones((4, 3)), 0, _constants())

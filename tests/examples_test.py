@@ -4,7 +4,6 @@ import importlib.util
 import pathlib
 
 import numpy as np
-import pytest
 
 from snake_suite.reporting import recording
 
@@ -25,7 +24,6 @@ def test_load_and_step(capsys):
 
 
 def test_run_gait(capsys):
-  pytest.importorskip('snake_suite.agents.gait')
   result = load('run_gait').main(['--steps', '30', '--skip', '10'])
   assert result.steps == 30 and not result.diverged
   assert result.velocity_mps > 0  # the default gait moves forward.
@@ -33,7 +31,6 @@ def test_run_gait(capsys):
 
 
 def test_record_and_replay(tmp_path, capsys):
-  pytest.importorskip('snake_suite.agents.gait')
   out = tmp_path / 'gait.rrd'
   path = load('record_and_replay').main(['--steps', '12', '--out', str(out)])
   assert path == out

@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
 from snake_suite.reporting import figures
 
 EDGES = [0.0, 0.03, 0.06, 0.1]
@@ -19,25 +20,25 @@ def _cloud():
 
 
 def test_lower_envelope_picks_the_least_power_per_bin():
-  envelope = figures.lower_envelope(_cloud(), bins=EDGES)
+  envelope = lower_envelope(_cloud(), bins=EDGES)
   # Backwards, NaN and diverged rows never count.
   assert envelope.velocity_mps.tolist() == [0.02, 0.05, 0.09]
   assert envelope.power_w.tolist() == [0.5, 2.0, 4.0]
   assert envelope.velocity_bin_lo_mps.tolist() == [0.0, 0.03, 0.06]
   assert envelope.velocity_bin_hi_mps.tolist() == [0.03, 0.06, 0.1]
-  twice = figures.lower_envelope(pd.concat([_cloud(), _cloud()]), bins=EDGES)
+  twice = lower_envelope(pd.concat([_cloud(), _cloud()]), bins=EDGES)
   pd.testing.assert_frame_equal(twice, envelope)  # repeated index labels.
-  equal = figures.lower_envelope(_cloud(), bins=2)  # (0, .045], (.045, .09]
+  equal = lower_envelope(_cloud(), bins=2)  # (0, .045], (.045, .09]
   assert equal.power_w.tolist() == [0.5, 2.0]
   with pytest.raises(ValueError, match='increasing'):
-    figures.lower_envelope(_cloud(), bins=[0.1, 0.0])
+    lower_envelope(_cloud(), bins=[0.1, 0.0])
 
 
 def test_envelope_power_at_interpolates_inside_only():
-  envelope = figures.lower_envelope(_cloud(), bins=EDGES)
-  assert figures.envelope_power_at(0.035, envelope) == pytest.approx(1.25)
+  envelope = lower_envelope(_cloud(), bins=EDGES)
+  assert envelope_power_at(0.035, envelope) == pytest.approx(1.25)
   np.testing.assert_allclose(
-      figures.envelope_power_at(np.array([0.02, 0.09, 0.2, 0.0]), envelope),
+      envelope_power_at(np.array([0.02, 0.09, 0.2, 0.0]), envelope),
       [0.5, 4.0, np.nan, np.nan])
 
 

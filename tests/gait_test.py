@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from snake_suite import suite
-from snake_suite.agents import GaitEquation
-from snake_suite.agents import gait
+from snake_suite.agents import GaitEquation, gait
 
 N = 8
 

@@ -7,9 +7,10 @@ gymnasium = pytest.importorskip(
     'gymnasium', reason='gymnasium is an optional extra: pip install '
     'snake-suite[gym]')
 
-from snake_suite.wrappers import gym_env  # pylint: disable=g-import-not-at-top
-from snake_suite.agents.ppo import workers  # pylint: disable=g-import-not-at-top
-from gymnasium.utils import env_checker  # pylint: disable=g-import-not-at-top
+from gymnasium.utils import env_checker  # noqa: E402
+
+from snake_suite.agents.ppo import workers  # noqa: E402
+from snake_suite.wrappers import gym_env  # noqa: E402
 
 
 def test_check_env_passes():

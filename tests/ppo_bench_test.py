@@ -2,8 +2,8 @@
 
 import pytest
 
-from snake_suite.benchmarks import ppo_speed
 from snake_suite.agents import ppo
+from snake_suite.benchmarks import ppo_speed
 
 
 def test_measure_collection_reports_every_layout():
@@ -29,10 +29,10 @@ def test_compare_training_runs_all_to_the_same_step_count():
   for name in ('ours', 'sb3'):
     assert result[name]['cpu_ms_per_step'] > 0
   assert result['ratio_steps_per_s_vs_sb3'] > 0
-  table = ppo_speed._markdown([], result, config)  # pylint: disable=protected-access
+  table = ppo_speed.markdown([], result, config)
   assert '| sb3 |' in table and 'ours / sb3:' in table
 
 
 def test_cpu_seconds_reads_this_process():
-  import os  # pylint: disable=g-import-not-at-top
-  assert ppo_speed._cpu_seconds([os.getpid()]) > 0  # pylint: disable=protected-access
+  import os
+  assert ppo_speed._cpu_seconds([os.getpid()]) > 0

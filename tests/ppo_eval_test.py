@@ -1,16 +1,15 @@
 """Tests of `snake-suite evaluate` and the PPO figures (3 and 5)."""
 
-import argparse
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite.protocol import evaluation
-from snake_suite.reporting import ppo_report
-from snake_suite.reporting import ppo_figures
+from snake_suite import cli
 from snake_suite.agents import ppo
+from snake_suite.protocol import evaluation
+from snake_suite.reporting import ppo_figures, ppo_report
 
 
 def _table(velocities, powers, controller='grid'):
@@ -72,11 +71,8 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
   bayesopt['objective_value'] = [9.0, 9.5, 8.0]
   monkeypatch.setattr(ppo_report, 'baseline_tables',
                       lambda *paths: (grid, bayesopt))
-  parser = argparse.ArgumentParser()
-  ppo_report.add_subparser(parser.add_subparsers())
-  args = parser.parse_args(['evaluate', str(policy_path), '--out',
-                            str(tmp_path), '--targets', '0.15,0.25'])
-  assert args.func(args) == 0
+  assert cli.main(['evaluate', str(policy_path), '--out', str(tmp_path),
+                   '--targets', '0.15,0.25']) == 0
   table = evaluation.read_table(tmp_path / ppo_report.RESULTS_CSV)
   assert len(table) == 2 and table['controller'].iloc[0].startswith('ppo:')
   for name in ('figure3.png', 'figure3.svg', 'figure5.png', 'figure5.svg'):
@@ -85,9 +81,11 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
   assert summary['baselines'] == ['grid', 'bayesopt']
 
 
-def test_evaluate_unknown_policy_file_is_a_clear_error(tmp_path):
-  with pytest.raises(FileNotFoundError, match='no PPO checkpoint'):
-    ppo_report.load(str(tmp_path / 'missing.pt'))
+def test_evaluate_unknown_policy_file_is_a_clear_error(tmp_path, capsys):
+  missing = tmp_path / 'missing.pt'
+  assert cli.main(['evaluate', str(missing), '--out', str(tmp_path)]) == 2
+  err = capsys.readouterr().err
+  assert f'No PPO policy file at {missing}' in err and 'Traceback' not in err
 
 
 def test_evaluation_workers_give_the_same_rows(policy_path):

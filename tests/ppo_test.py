@@ -1,7 +1,6 @@
 """Tests of the in-house PPO: GAE, bootstrapping, checkpoints, determinism, CLI."""
 
 import dataclasses
-import argparse
 import importlib.resources
 import signal
 import subprocess
@@ -12,8 +11,10 @@ import numpy as np
 import pytest
 import torch
 
+from snake_suite import cli
 from snake_suite.agents import ppo
 from snake_suite.agents.ppo import workers
+from snake_suite.cli.train import field_docs
 
 GAMMA, LAMBDA = 0.9, 0.8
 REWARDS = np.array([[1.0], [2.0], [3.0]])
@@ -177,7 +178,7 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
           '--envs-per-worker', '2', '--num-steps', '16', '--update-epochs',
           '1', '--num-minibatches', '1', '--episode-steps', '20',
           '--checkpoint-every', '1']
-  command = [sys.executable, '-m', 'snake_suite.agents.ppo.train', *args]
+  command = [sys.executable, '-m', 'snake_suite.cli', 'train', *args]
   process = subprocess.Popen(command + ['--total-timesteps', '100000'],
                              stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
@@ -204,8 +205,7 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
 
 
 def test_train_cli_smoke(tmp_path):
-  parser = argparse.ArgumentParser()
-  ppo.train.add_subparser(parser.add_subparsers())
+  parser = cli.build_parser('train')
   args = parser.parse_args([
       'train', '--out', str(tmp_path), '--quiet', '--total-timesteps', '256',
       '--num-workers', '2', '--envs-per-worker', '2', '--num-steps', '32',
@@ -223,7 +223,7 @@ def test_train_cli_smoke(tmp_path):
 
 
 def test_policy_is_deterministic_and_in_range(tmp_path):
-  from snake_suite import suite  # pylint: disable=g-import-not-at-top
+  from snake_suite import suite
   ppo.train.run(_tiny_config(), tmp_path, progress=False)
   policy = ppo.load_policy(tmp_path / ppo.train.CHECKPOINT)
   env = suite.load('snake', 'track_velocity',
@@ -255,6 +255,6 @@ def test_load_pretrained_returns_the_shipped_policy():
 
 
 def test_config_field_docs_cover_every_field():
-  docs = ppo.train.field_docs(ppo.PPOConfig)
+  docs = field_docs(ppo.PPOConfig)
   names = [f.name for f in dataclasses.fields(ppo.PPOConfig)]
   assert set(docs) == set(names) and all(docs.values())

@@ -1,6 +1,5 @@
 """Tests of snake_suite.reporting.recording, replay and video: .rrd files read back."""
 
-import argparse
 import subprocess
 import sys
 
@@ -8,11 +7,10 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from snake_suite import cli, suite
+from snake_suite.agents import controllers
 from snake_suite.physics import energy
-from snake_suite.reporting import recording
-from snake_suite.reporting import replay
-from snake_suite import suite
-from snake_suite.reporting import video
+from snake_suite.reporting import recording, replay, video
 
 STEPS = 20
 SEED = 3
@@ -285,15 +283,13 @@ def test_benchmark_reports_both_sides(tmp_path):
 # --- The replay command ------------------------------------------------------
 
 def run_cli(argv):
-  parser = argparse.ArgumentParser()
-  subparsers = parser.add_subparsers(dest='command')
-  replay.add_subparser(subparsers)
+  """Runs a command through the real parser, raising its errors."""
+  parser = cli.build_parser(argv[0])
   args = parser.parse_args(argv)
   return args.func(args)
 
 
 def test_replay_gait_writes_rrd(tmp_path, capsys):
-  pytest.importorskip('snake_suite.agents.gait')
   path = tmp_path / 'gait.rrd'
   assert run_cli(['replay', '--gait', GAIT, '--steps', '8', '--seed', '1',
                   '--target-velocity', '0.1', '--save', str(path)]) == 0
@@ -308,38 +304,31 @@ def test_replay_gait_writes_rrd(tmp_path, capsys):
 
 
 def test_replay_errors_are_clear(tmp_path, monkeypatch, capsys):
-  with pytest.raises(ValueError, match='controller'):
+  with pytest.raises(ValueError, match='give a controller'):
     run_cli(['replay', '--save', str(tmp_path / 'x.rrd')])
-  with pytest.raises(ValueError, match='Nothing to write'):
-    run_cli(['replay', '--gait', GAIT])
+  with pytest.raises(ValueError, match='nothing to write'):
+    run_cli(['replay', '--gait', GAIT, '--headless'])
   with pytest.raises(ValueError, match='four numbers'):
-    replay.parse_gait('1,2,3')
-  with pytest.raises(FileNotFoundError, match='checkpoint'):
+    controllers.parse_gait('1,2,3')
+  with pytest.raises(FileNotFoundError, match='none.pt'):
     run_cli(['replay', '--policy', str(tmp_path / 'none.pt'), '--save',
              str(tmp_path / 'x.rrd')])
   monkeypatch.delenv('DISPLAY', raising=False)
   monkeypatch.delenv('WAYLAND_DISPLAY', raising=False)
-  with pytest.raises(ValueError, match='no display'):
-    run_cli(['replay', '--gait', GAIT, '--spawn'])
+  for spawning in (['--spawn'], []):  # rerun's default sink is the viewer.
+    with pytest.raises(ValueError, match='no display'):
+      run_cli(['replay', '--gait', GAIT, *spawning])
   monkeypatch.setattr(video, 'rendering_problem', lambda: 'no GL here')
-  assert run_cli(['replay', '--gait', GAIT, '--video',
-                  str(tmp_path / 'x.mp4')]) == 2
+  assert cli.main(['replay', '--gait', GAIT, '--video',
+                   str(tmp_path / 'x.mp4')]) == 2
   assert 'no GL here' in capsys.readouterr().err
 
 
-def test_missing_controller_module_is_an_error_not_a_crash(monkeypatch,
-                                                           capsys):
-  import importlib  # pylint: disable=g-import-not-at-top
-  real = importlib.import_module
-
-  def fake(name, *args):
-    if name.startswith('snake_suite.agents'):
-      raise ImportError(f'No module named {name!r}')
-    return real(name, *args)
-  monkeypatch.setattr(replay.importlib, 'import_module', fake)
-  assert run_cli(['replay', '--policy', 'pretrained', '--save', 'x.rrd']) == 2
+def test_unimportable_controller_is_an_error_not_a_crash(capsys):
+  assert cli.main(['replay', '--controller', 'no_such_module_xyz:policy',
+                   '--save', 'x.rrd']) == 2
   err = capsys.readouterr().err
-  assert 'snake_suite.agents.ppo.load_pretrained' in err
+  assert 'no_such_module_xyz' in err and 'Traceback' not in err
 
 
 # --- Video and montage (skipped without OpenGL) ------------------------------
@@ -374,7 +363,7 @@ def test_video_and_montage(recorded, tmp_path):
   problem = video.video_writer_problem()
   if problem:
     pytest.skip(problem)
-  import imageio.v2 as imageio  # pylint: disable=g-import-not-at-top
+  import imageio.v2 as imageio
   path, count = video.write_video(tmp_path / 'episode.mp4', iter(frames),
                                   fps=20)
   assert count == STEPS + 1
@@ -385,17 +374,15 @@ def test_replay_video_cli(tmp_path):
   _skip_without_gl()
   if video.video_writer_problem():
     pytest.skip(video.video_writer_problem())
-  pytest.importorskip('snake_suite.agents.gait')
   path = tmp_path / 'gait.mp4'
   assert run_cli(['replay', '--gait', GAIT, '--steps', '4', '--width', '64',
                   '--height', '48', '--video', str(path)]) == 0
-  import imageio.v2 as imageio  # pylint: disable=g-import-not-at-top
+  import imageio.v2 as imageio
   assert imageio.get_reader(path).count_frames() == 5
 
 
 def test_long_head_path_is_decimated_but_ends_at_the_head():
   points = np.random.default_rng(0).normal(size=(1001, 3)).astype(np.float32)
-  # pylint: disable-next=protected-access
   strips = recording._growing_path(points).to_pylist()
   assert len(strips) == 1001
   assert max(len(s) for s in strips) <= recording.MAX_PATH_POINTS + 1
@@ -406,7 +393,7 @@ def test_long_head_path_is_decimated_but_ends_at_the_head():
 
 
 def test_replay_policy_and_gait_side_by_side(tmp_path, capsys):
-  ppo = pytest.importorskip('snake_suite.agents.ppo.policy')
+  from snake_suite.agents import ppo
   config = ppo.PPOConfig()
   state = {'config': config, 'agent': ppo.Agent(config).state_dict(),
            'obs_rms': ppo.RunningMeanStd((ppo.OBS_DIM,)).state_dict()}
@@ -436,7 +423,7 @@ def test_rerun_viewer_verifies_the_file(recorded):
 
 
 def test_grid_picks_the_least_power_gait_at_the_target(tmp_path, capsys):
-  gait = pytest.importorskip('snake_suite.agents.gait')
+  from snake_suite.agents import gait
   columns = gait.PARAMETER_COLUMNS
   table = tmp_path / 'grid.csv'
   rows = [  # omega, y, A, lambda, v, P, diverged
@@ -487,8 +474,8 @@ def test_missing_video_writer_says_what_to_install(monkeypatch, tmp_path,
   with pytest.raises(video.RenderingUnavailableError, match='imageio'):
     video.write_video(tmp_path / 'x.mp4', [], fps=20)
   monkeypatch.setattr(video, 'rendering_problem', lambda: None)
-  assert run_cli(['replay', '--gait', GAIT, '--video',
-                  str(tmp_path / 'x.mp4')]) == 2
+  assert cli.main(['replay', '--gait', GAIT, '--video',
+                   str(tmp_path / 'x.mp4')]) == 2
   assert 'imageio-ffmpeg' in capsys.readouterr().err
 
 
@@ -501,10 +488,10 @@ def test_rendering_without_gl_is_a_clear_error(recorded, monkeypatch):
 
 
 def test_compare_defaults_to_shipped_policy_and_grid(tmp_path, monkeypatch):
-  gait = pytest.importorskip('snake_suite.agents.gait')
-  ppo = pytest.importorskip('snake_suite.agents.ppo.policy')
-  import pandas as pd  # pylint: disable=g-import-not-at-top
-  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
+  import pandas as pd
+
+  from snake_suite.agents import gait, ppo
+  from snake_suite.protocol import tables
   table = pd.DataFrame({gait.PARAMETER_COLUMNS['omega']: [1.0, 1.5],
                         gait.PARAMETER_COLUMNS['y']: [0.2, 0.2],
                         gait.PARAMETER_COLUMNS['amplitude_deg']: [60, 60],

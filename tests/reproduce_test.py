@@ -8,8 +8,7 @@ import pytest
 
 from snake_suite import cli
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import recording
-from snake_suite.reporting import reproduce
+from snake_suite.reporting import recording, reproduce
 
 
 def test_comparison_interpolates_the_envelope_at_the_ppo_speed():
@@ -59,8 +58,8 @@ def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys):
 
 
 def test_shipped_artefacts_belong_to_the_default_robot(monkeypatch):
-  from snake_suite.reporting import reproduce
   from snake_suite.agents import ppo
+  from snake_suite.reporting import reproduce
   current = reproduce.check_shipped_model()
   assert current == evaluation.model_fingerprint(
       evaluation.make_environment())

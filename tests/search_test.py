@@ -12,10 +12,8 @@ import pandas as pd
 import pytest
 
 from snake_suite import cli
+from snake_suite.agents import bayesopt, gait, search
 from snake_suite.protocol import evaluation
-from snake_suite.agents import bayesopt
-from snake_suite.agents import gait
-from snake_suite.agents import search
 
 STEPS, SKIP = 24, 4
 TINY = {'omega': (1.0, 2.5), 'y': (0.2,), 'amplitude_deg': (60.0, 120.0),

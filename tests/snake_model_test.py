@@ -8,9 +8,8 @@ import pytest
 from dm_control import mjcf
 
 from snake_suite import suite
+from snake_suite.models import presets, robot
 from snake_suite.models.arena import Floor
-from snake_suite.models import presets
-from snake_suite.models import robot
 
 
 def _physics(**overrides):

@@ -1,11 +1,13 @@
 """Behaviour of `suite.load` and the track_velocity tasks."""
 
-import dm_env
+import re
+
 import numpy as np
 import pytest
+from dm_control.utils import containers
 
-from snake_suite.tasks import snake
 from snake_suite import suite
+from snake_suite.tasks import snake
 from tests.conftest import random_policy
 
 SHORT = {'episode_steps': 8}
@@ -49,6 +51,76 @@ def test_paper_dimensions(env):
   # The paper's 26 values are the flattened OBSERVATION_KEYS.
   assert sum(np.prod(sizes[k]) for k in snake.OBSERVATION_KEYS) == 26
   assert suite.BENCHMARKING and set(suite.BENCHMARKING) <= set(suite.ALL_TASKS)
+
+
+@pytest.mark.parametrize('domain,task', suite.ALL_TASKS)
+def test_each_task_checks_its_own_kwargs(domain, task):
+  factory = snake.SUITE[task]
+  valid = suite.valid_task_kwargs(factory)
+  assert {'target_velocity', 'episode_steps', 'preset', 'n_modules',
+          'actuator'} <= valid
+  assert not valid & {'self', 'random', 'environment_kwargs'}
+  with pytest.raises(ValueError, match=(
+      f"Unknown task_kwargs \\['speed'\\] of task '{task}'; valid: "
+      f"{re.escape(str(sorted(valid)))}")):
+    suite.load(domain, task, task_kwargs={'speed': 1, 'episode_steps': 2})
+  env = suite.load(domain, task, task_kwargs={'n_modules': 5, 'random': 0})
+  assert env.action_spec().shape == (4,)
+
+
+def test_a_task_with_other_arguments_can_be_loaded(monkeypatch):
+  """A new task is checked against its own arguments, not TrackVelocity's."""
+  tasks = containers.TaggedTasks()
+
+  @tasks.add()
+  def declared(random=None, environment_kwargs=None, **task_kwargs):
+    del random, environment_kwargs
+    return task_kwargs
+  declared.valid_task_kwargs = frozenset({'gain'})
+
+  @tasks.add()
+  def named(random=None, environment_kwargs=None, gain=1.0):
+    del random, environment_kwargs
+    return {'gain': gain}
+
+  # A private copy of the registry: the domain is gone after the test.
+  monkeypatch.setattr(suite, '_DOMAINS', dict(suite._DOMAINS))
+  suite.register_domain('other', tasks)
+  for task in ('declared', 'named'):
+    assert suite.load('other', task, task_kwargs={'gain': 2.0}) == {
+        'gain': 2.0}
+    with pytest.raises(ValueError,
+                       match=r"\['target_velocity'\] .*valid: \['gain'\]"):
+      suite.load('other', task, task_kwargs={'target_velocity': 0.1})
+
+
+class _Gained(snake.TrackVelocity):
+  """A snake task with an argument TrackVelocity does not have."""
+
+  def __init__(self, gain: float = 1.0, **kwargs):
+    super().__init__(**kwargs)
+    self.gain = gain
+
+
+def test_a_snake_task_factory_checks_its_own_task(monkeypatch):
+  tasks = containers.TaggedTasks()
+
+  @tasks.add()
+  def gained(random=None, environment_kwargs=None, **task_kwargs):
+    return snake.make_environment(_Gained, random, environment_kwargs,
+                                  task_kwargs)
+
+  # A private copy of the registry: the domain is gone after the test.
+  monkeypatch.setattr(suite, '_DOMAINS', dict(suite._DOMAINS))
+  suite.register_domain('other', tasks)
+  env = suite.load('other', 'gained', task_kwargs={
+      'gain': 3.0, 'n_modules': 4, 'episode_steps': 2, 'random': 0})
+  assert env.task.gain == 3.0 and env.action_spec().shape == (3,)
+  with pytest.raises(ValueError, match=(
+      r"Unknown task_kwargs \['wheel_radiuz'\] of _Gained; valid: .*'gain'")):
+    suite.load('other', 'gained', task_kwargs={'wheel_radiuz': 1})
+  with pytest.raises(ValueError, match=r"\['gain'\]"):
+    suite.load('snake', 'track_velocity', task_kwargs={'gain': 3.0})
 
 
 def test_unknown_names_list_the_valid_ones():
@@ -240,7 +312,7 @@ def test_step_power_integrates_every_substep(env):
   Replays the step with plain mj_step on a copy of the state and recomputes
   |qfrc_actuator * qvel| after every substep.
   """
-  import mujoco  # pylint: disable=g-import-not-at-top
+  import mujoco
   env.reset()
   for _ in range(10):
     env.step(np.full(8, 1.0))

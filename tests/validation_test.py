@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite.reporting import claims
 from snake_suite.benchmarks import validation
+from snake_suite.reporting import claims
 
 
 def test_authors_logs_are_shipped_with_their_published_figures():

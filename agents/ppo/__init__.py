@@ -7,11 +7,28 @@ training loop (`train`) and the parallel environment copies (`workers`).
 
 from snake_suite.agents.ppo import train, workers
 from snake_suite.agents.ppo.policy import (
-    ACT_DIM, CHECKPOINT_FORMAT, OBS_DIM, PRETRAINED_CONFIG, PRETRAINED_POLICY,
-    Agent, CheckpointError, PPOConfig, PPOPolicy, RunningMeanStd,
-    compute_gae, explained_variance, export_policy, layer_init,
-    load_checkpoint, load_policy, load_pretrained, normalize_obs,
-    ppo_update, pretrained_metadata, save_checkpoint)
+    ACT_DIM,
+    CHECKPOINT_FORMAT,
+    OBS_DIM,
+    PRETRAINED_CONFIG,
+    PRETRAINED_POLICY,
+    Agent,
+    CheckpointError,
+    PPOConfig,
+    PPOPolicy,
+    RunningMeanStd,
+    compute_gae,
+    explained_variance,
+    export_policy,
+    layer_init,
+    load_checkpoint,
+    load_policy,
+    load_pretrained,
+    normalize_obs,
+    ppo_update,
+    pretrained_metadata,
+    save_checkpoint,
+)
 
 __all__ = [
     'ACT_DIM', 'CHECKPOINT_FORMAT', 'OBS_DIM', 'PRETRAINED_CONFIG',

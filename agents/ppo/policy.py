@@ -21,10 +21,10 @@ import dataclasses
 import importlib.resources
 import io
 import json
+import math
 import os
 import pathlib
-import tempfile
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -32,9 +32,12 @@ from torch import nn
 from torch.distributions.normal import Normal
 
 from snake_suite.tasks import snake
+from snake_suite.utils import fileio
 
-OBS_DIM = 26  # the paper's observation (Table 2).
-ACT_DIM = 8  # one servo target per joint.
+OBS_DIM = 26  # the paper's observation (Table 2), the default snake's.
+ACT_DIM = 8  # one servo target per joint of the default snake.
+# Other snakes (n_modules) and tasks size the networks from their specs
+# (`workers.EnvSpec.dims`); a checkpoint carries its sizes in its weights.
 CHECKPOINT_FORMAT = 'snake_suite.ppo/1'
 PRETRAINED_POLICY = 'ppo_policy.pt'
 PRETRAINED_CONFIG = 'ppo_policy.json'
@@ -46,6 +49,12 @@ class PPOConfig:
 
   seed: int = 1
   """Seeds torch (weights, action noise, minibatches) and the environments."""
+  domain: str = 'snake'
+  """Suite domain of the training environment."""
+  task: str = 'track_velocity'
+  """Task of the domain (`snake-suite list`)."""
+  task_kwargs: dict = dataclasses.field(default_factory=dict)
+  """Task or snake constants, e.g. {"n_modules": 12} (JSON on the CLI)."""
   total_timesteps: int = 3_000_000
   """Environment steps of the whole run (the paper's 3 M)."""
   num_workers: int = 2
@@ -116,6 +125,11 @@ class PPOConfig:
     self.policy_hidden = tuple(int(h) for h in self.policy_hidden)
     self.value_hidden = tuple(int(h) for h in self.value_hidden)
     self.schedule = tuple(float(v) for v in self.schedule)
+    for name, (check, wanted) in _FIELD_RULES.items():
+      value = getattr(self, name)
+      if not check(value):
+        raise ValueError(f'PPOConfig.{name} (--{name.replace("_", "-")}) '
+                         f'must be {wanted}, got {value!r}.')
     if self.batch_size % self.num_minibatches:
       raise ValueError(f'batch_size {self.batch_size} (num_steps * num_envs) '
                        f'must be divisible by num_minibatches '
@@ -147,6 +161,47 @@ class PPOConfig:
     if unknown:
       raise ValueError(f'unknown PPOConfig fields {sorted(unknown)}.')
     return cls(**values)
+
+
+def _is_int(minimum: int):
+  return lambda v: isinstance(v, (int, np.integer)) and not isinstance(
+      v, bool) and v >= minimum
+
+
+def _is_float(low: float, high: float = math.inf, low_open: bool = True):
+  def check(v) -> bool:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
+      return False
+    v = float(v)
+    return (math.isfinite(v) and (v > low if low_open else v >= low)
+            and v <= high)
+  return check
+
+
+# Valid values of the fields, checked when a config is made, so that a bad
+# flag or API argument fails before any work (and names the field).
+_FIELD_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    **{name: (_is_int(1), 'an integer >= 1') for name in (
+        'total_timesteps', 'envs_per_worker', 'num_steps', 'num_minibatches',
+        'update_epochs', 'episode_steps', 'checkpoint_every',
+        'torch_threads')},
+    **{name: (_is_int(0), 'an integer >= 0') for name in (
+        'num_workers', 'warmup_episodes', 'seed')},
+    **{name: (_is_float(0.0, 1.0), 'in (0, 1]') for name in (
+        'gamma', 'gae_lambda')},
+    **{name: (_is_float(0.0), 'a finite number > 0') for name in (
+        'learning_rate', 'clip_coef', 'max_grad_norm', 'clip_obs',
+        'clip_reward', 'warmup_velocity')},
+    **{name: (_is_float(0.0, low_open=False), 'a finite number >= 0')
+       for name in ('ent_coef', 'vf_coef')},
+    'init_log_std': (_is_float(-math.inf), 'a finite number'),
+    'target_kl': (lambda v: v is None or _is_float(0.0)(v),
+                  'None or a finite number > 0'),
+    'schedule': (lambda v: len(v) > 0 and all(map(_is_float(0.0), v)),
+                 'a non-empty list of target velocities > 0'),
+    'policy_hidden': (lambda v: all(h >= 1 for h in v), 'layer sizes >= 1'),
+    'value_hidden': (lambda v: all(h >= 1 for h in v), 'layer sizes >= 1'),
+}
 
 
 # --- Networks -----------------------------------------------------------------
@@ -361,24 +416,37 @@ class CheckpointError(ValueError):
   """A checkpoint file that cannot be read or does not fit this code."""
 
 
+def tensor_tree(tree: Any) -> Any:
+  """`tree` (dicts, lists, tuples) with numpy arrays and scalars as tensors.
+
+  A weights_only checkpoint holds tensors but no numpy objects. The tensors
+  are copies: the arrays they came from change as training goes on.
+  """
+  if isinstance(tree, dict):
+    return {key: tensor_tree(value) for key, value in tree.items()}
+  if isinstance(tree, (list, tuple)):
+    return type(tree)(tensor_tree(value) for value in tree)
+  if isinstance(tree, (np.ndarray, np.generic)):
+    return torch.from_numpy(np.array(tree))
+  return tree
+
+
+def numpy_tree(tree: Any) -> Any:
+  """The inverse of `tensor_tree`: tensors back to numpy arrays (copies)."""
+  if isinstance(tree, dict):
+    return {key: numpy_tree(value) for key, value in tree.items()}
+  if isinstance(tree, (list, tuple)):
+    return type(tree)(numpy_tree(value) for value in tree)
+  if isinstance(tree, torch.Tensor):
+    return tree.numpy().copy()
+  return tree
+
+
 def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> None:
-  """Writes `state` atomically: a temporary file, then os.replace."""
-  path = pathlib.Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
+  """Writes `state` atomically (`fileio.atomic_path`)."""
   state = dict(state, format=CHECKPOINT_FORMAT)
-  fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + '.',
-                             suffix='.tmp')
-  try:
-    with os.fdopen(fd, 'wb') as f:
-      torch.save(state, f)
-      f.flush()
-      os.fsync(f.fileno())
-    os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide a shipped policy.
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.unlink(tmp)
-    raise
+  with fileio.atomic_path(path) as tmp:
+    torch.save(state, tmp)
 
 
 def load_checkpoint(path: str | os.PathLike,
@@ -397,7 +465,7 @@ def load_checkpoint(path: str | os.PathLike,
   try:
     data = path.read_bytes()
     state = torch.load(io.BytesIO(data), weights_only=True)
-  except Exception as e:  # pylint: disable=broad-except
+  except Exception as e:
     raise CheckpointError(f'{path}: not a readable PPO checkpoint '
                           f'({type(e).__name__}: {e}); delete or replace '
                           'it.') from e
@@ -415,9 +483,19 @@ def load_checkpoint(path: str | os.PathLike,
   return state
 
 
+def checkpoint_dims(state: dict[str, Any], path) -> tuple[int, int]:
+  """(obs_dim, act_dim) of a loaded checkpoint, read from its tensors."""
+  try:
+    return (int(np.prod(state['obs_rms']['mean'].shape)),
+            int(state['agent']['actor_logstd'].shape[-1]))
+  except (KeyError, AttributeError, IndexError, TypeError) as e:
+    raise CheckpointError(f'{path}: cannot tell the observation and action '
+                          f'sizes ({type(e).__name__}: {e}).') from e
+
+
 def agent_from_state(state: dict[str, Any], path) -> Agent:
   """Builds the Agent of a loaded checkpoint; names `path` on mismatch."""
-  agent = Agent(state['config'])
+  agent = Agent(state['config'], *checkpoint_dims(state, path))
   try:
     agent.load_state_dict(state['agent'])
   except (RuntimeError, KeyError) as e:
@@ -469,7 +547,7 @@ def load_policy(path: str | os.PathLike) -> PPOPolicy:
     CheckpointError: Corrupt or incompatible file (the message names it).
   """
   state = load_checkpoint(path)
-  obs_rms = RunningMeanStd((OBS_DIM,))
+  obs_rms = RunningMeanStd((checkpoint_dims(state, path)[0],))
   try:
     obs_rms.load_state_dict(state['obs_rms'])
   except (KeyError, ValueError, AttributeError) as e:
@@ -496,16 +574,15 @@ def export_policy(state: dict[str, Any], out_dir: str | os.PathLike,
   save_checkpoint(path, {'config': config, 'agent': state['agent'],
                          'obs_rms': state['obs_rms'],
                          'global_step': state.get('global_step', 0)})
-  (out_dir / PRETRAINED_CONFIG).write_text(
-      json.dumps({'config': config, **summary}, indent=2) + '\n')
+  fileio.write_text(out_dir / PRETRAINED_CONFIG,
+                    json.dumps({'config': config, **summary}, indent=2) + '\n')
   return path
 
 
 def pretrained_metadata() -> dict[str, Any]:
   """The shipped policy's json: its config, command, log summary, model."""
-  resource = importlib.resources.files('snake_suite') / 'pretrained' / (
-      PRETRAINED_CONFIG)
-  return json.loads(resource.read_text(encoding='utf-8'))
+  from snake_suite.protocol import tables
+  return tables.read_shipped_json(PRETRAINED_CONFIG)
 
 
 def load_pretrained() -> PPOPolicy:

@@ -6,23 +6,24 @@
 DIR receives `checkpoint.pt` (every `checkpoint_every` updates, written
 atomically), `log.csv` (one row per update), `learning_curve.png`,
 `config.json` and, at the end, the shippable `ppo_policy.pt` +
-`ppo_policy.json`. A rerun with the same DIR loads the checkpoint (weights,
-optimizer, normalisers, RNG, step and episode counters, log) and goes on;
-the episodes that were in flight when the run stopped are restarted.
+`ppo_policy.json`. A rerun with the same DIR loads the checkpoint and goes
+on exactly: it holds all that the next update depends on (weights,
+optimizer, normalisers, RNG states, counters, log, and the environment
+copies mid-episode: `workers.RolloutWorkers.state_dict`), so a run killed
+and resumed any number of times ends with the weights of one that never
+stopped. Ctrl-C writes the last completed update's checkpoint first.
+Checkpoints of older versions, without the environments, resume with fresh
+episodes.
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
+import copy
 import csv
-import dataclasses
-import inspect
 import json
 import math
 import os
 import pathlib
-import shlex
 import sys
 import time
 from typing import Any, Callable
@@ -31,10 +32,10 @@ import numpy as np
 import torch
 import tqdm
 
-from snake_suite.tasks import snake
-from snake_suite.agents.ppo import policy
-from snake_suite.agents.ppo import workers
 from snake_suite.agents import search
+from snake_suite.agents.ppo import policy, workers
+from snake_suite.tasks import snake
+from snake_suite.utils import fileio, locks
 
 CHECKPOINT = 'checkpoint.pt'
 LOG_CSV = 'log.csv'
@@ -52,8 +53,9 @@ LOG_FIELDS = ('update', 'global_step', 'episodes', 'time_s', 'sps',
 
 def _env_spec(config: policy.PPOConfig) -> workers.EnvSpec:
   return workers.EnvSpec(
-      'snake', 'track_velocity',
-      (('episode_steps', config.episode_steps),))
+      config.domain, config.task,
+      tuple(sorted({**config.task_kwargs,
+                    'episode_steps': config.episode_steps}.items())))
 
 
 def target_schedule(config: policy.PPOConfig) -> workers.TargetSchedule:
@@ -76,10 +78,11 @@ class Trainer:
     torch.set_num_threads(config.torch_threads)
     torch.manual_seed(config.seed)
     self.generator = torch.Generator().manual_seed(config.seed)
-    self.agent = policy.Agent(config)
+    self.obs_dim, self.act_dim = _env_spec(config).dims()
+    self.agent = policy.Agent(config, self.obs_dim, self.act_dim)
     self.optimizer = torch.optim.Adam(self.agent.parameters(),
                                       lr=config.learning_rate, eps=1e-5)
-    self.obs_rms = policy.RunningMeanStd((policy.OBS_DIM,))
+    self.obs_rms = policy.RunningMeanStd((self.obs_dim,))
     self.ret_rms = policy.RunningMeanStd(())
     self.update = 0
     self.global_step = 0
@@ -88,13 +91,18 @@ class Trainer:
     self.log: list[dict[str, float]] = []
     self._workers = None  # the environments `collect` steps (`attach`).
     self._obs = None  # their current observations.
+    # Where the environment copies were (`_rollout_state`), for `attach` to
+    # continue from: a checkpoint's, or this trainer's after `train` closed
+    # its own workers. None: `attach` starts fresh episodes.
+    self._resume: dict[str, Any] | None = None
     if state is not None:
       self._restore(state)
 
   # --- state ---------------------------------------------------------------
 
   def state_dict(self) -> dict[str, Any]:
-    return {
+    """All the next update depends on; weights_only-loadable."""
+    state = {
         'config': self.config.to_dict(),
         'agent': self.agent.state_dict(),
         'optimizer': self.optimizer.state_dict(),
@@ -108,6 +116,23 @@ class Trainer:
         'elapsed': self.elapsed,
         'log': self.log,
     }
+    rollout = (self._rollout_state() if self._workers is not None
+               else self._resume)
+    if rollout is not None:
+      state['rollout'] = policy.tensor_tree(rollout)
+    return state
+
+  def _rollout_state(self) -> dict[str, Any]:
+    """The environment copies and what the learner keeps of their episodes."""
+    return {'workers': self._workers.state_dict(), 'obs': self._obs,
+            'returns': self._returns,
+            'episode_returns': self._episode_returns}
+
+  def _snapshot(self) -> dict[str, Any]:
+    """`state_dict()` as a copy that the next updates leave alone."""
+    state = self.state_dict()
+    log = state.pop('log')  # rows are never changed once appended.
+    return {**copy.deepcopy(state), 'log': list(log)}
 
   def _restore(self, state: dict[str, Any]) -> None:
     self.agent.load_state_dict(state['agent'])
@@ -121,6 +146,13 @@ class Trainer:
     self.episodes = int(state['episodes'])
     self.elapsed = float(state['elapsed'])
     self.log = [dict(row) for row in state['log']]
+    if 'rollout' in state:
+      rollout = policy.numpy_tree(state['rollout'])
+      shape = (self.config.num_envs, self.obs_dim)
+      if rollout['obs'].shape != shape:
+        raise ValueError(f"saved observations {rollout['obs'].shape}, the "
+                         f'config has {shape}')
+      self._resume = rollout
 
   # --- one update ------------------------------------------------------------
 
@@ -150,19 +182,26 @@ class Trainer:
     return np.clip(scaled, -self.config.clip_reward, self.config.clip_reward)
 
   def attach(self, workers: workers.RolloutWorkers) -> None:
-    """Starts fresh episodes in `workers`; `collect` steps them next."""
+    """`collect` steps `workers` next: fresh episodes, or the saved ones."""
     self._workers = workers
-    self._obs = workers.reset()
-    self._returns = np.zeros(workers.num_envs)  # for reward scaling.
-    self._episode_returns = np.zeros(workers.num_envs)
+    if self._resume is None:
+      self._obs = workers.reset()
+      self._returns = np.zeros(workers.num_envs)  # for reward scaling.
+      self._episode_returns = np.zeros(workers.num_envs)
+      return
+    rollout, self._resume = self._resume, None
+    workers.load_state_dict(rollout['workers'])
+    self._obs = rollout['obs']
+    self._returns = rollout['returns']
+    self._episode_returns = rollout['episode_returns']
 
   def collect(self):
     """One rollout of num_steps per copy; returns (batch, stats)."""
     c, workers, obs = self.config, self._workers, self._obs
     n = workers.num_envs
     shape = (c.num_steps, n)
-    b_obs = torch.zeros(shape + (policy.OBS_DIM,))
-    b_actions = torch.zeros(shape + (policy.ACT_DIM,))
+    b_obs = torch.zeros(shape + (self.obs_dim,))
+    b_actions = torch.zeros(shape + (self.act_dim,))
     b_logprobs, b_values = torch.zeros(shape), torch.zeros(shape)
     rewards, ends, discounts, final_values = (np.zeros(shape) for _ in range(4))
     raw_rewards, velocity_error, power = (np.zeros(shape) for _ in range(3))
@@ -192,8 +231,8 @@ class Trainer:
         rewards, b_values.numpy().astype(np.float64), ends, discounts,
         final_values, next_value, c.gamma, c.gae_lambda)
     batch = {
-        'obs': b_obs.reshape(-1, policy.OBS_DIM),
-        'actions': b_actions.reshape(-1, policy.ACT_DIM),
+        'obs': b_obs.reshape(-1, self.obs_dim),
+        'actions': b_actions.reshape(-1, self.act_dim),
         'logprobs': b_logprobs.reshape(-1),
         'values': b_values.reshape(-1),
         'advantages': torch.from_numpy(advantages.reshape(-1)).float(),
@@ -209,11 +248,16 @@ class Trainer:
     return batch, stats
 
   def make_workers(self) -> workers.RolloutWorkers:
-    """Worker processes for this run, starting at the next episode index."""
+    """Worker processes for this run, built as the saved ones were if any.
+
+    Without saved environments they start at the next episode index.
+    """
     c = self.config
+    first_episode = (self.episodes if self._resume is None
+                     else self._resume['workers']['first_episode'])
     return workers.RolloutWorkers(
         _env_spec(c), c.num_workers, c.envs_per_worker, c.seed,
-        first_episode=self.episodes, target_schedule=target_schedule(c))
+        first_episode=int(first_episode), target_schedule=target_schedule(c))
 
   def train(self, out_dir: pathlib.Path | None = None, progress: bool = True,
             on_update: Callable[['Trainer'], None] | None = None,
@@ -228,6 +272,10 @@ class Trainer:
       workers: Environments to keep using across calls (the caller closes
         them); by default the call starts and closes its own.
       until_update: Stop after this update instead of the last one.
+
+    Raises:
+      KeyboardInterrupt: After writing the checkpoint of the last completed
+        update (if out_dir is set and it is newer than the last one).
     """
     c = self.config
     stop = c.num_updates if until_update is None else min(until_update,
@@ -235,14 +283,15 @@ class Trainer:
     if self.update >= stop:
       return
     own_workers = workers is None
-    if own_workers:
-      workers = self.make_workers()
-    if own_workers or workers is not self._workers:
-      self.attach(workers)
     bar = tqdm.tqdm(total=stop * c.batch_size,
                     initial=self.update * c.batch_size, unit='step',
                     disable=not progress, dynamic_ncols=True)
+    unsaved = None  # the last completed update's state, if not on disk.
     try:
+      if own_workers:
+        workers = self.make_workers()
+      if own_workers or workers is not self._workers:
+        self.attach(workers)
       while self.update < stop:
         start = time.perf_counter()
         if c.anneal_lr:
@@ -270,15 +319,26 @@ class Trainer:
                         verr=f"{stats['velocity_error']:.3f}",
                         sps=f"{row['sps']:.0f}")
         if out_dir is not None:
+          # Snapshot first: a Ctrl-C then keeps every update in log.csv.
+          unsaved = self._snapshot()
           _append_csv(out_dir / LOG_CSV, self.log[-1])
           if (self.update % c.checkpoint_every == 0
               or self.update == c.num_updates):
-            policy.save_checkpoint(out_dir / CHECKPOINT, self.state_dict())
+            policy.save_checkpoint(out_dir / CHECKPOINT, unsaved)
+            unsaved = None
         if on_update is not None:
           on_update(self)
+      if own_workers:  # the next `train` goes on with these episodes.
+        self._resume = self._rollout_state()
+    except KeyboardInterrupt:
+      # Ctrl-C mid-update: the updates done since the last checkpoint are
+      # kept; the interrupted one is redone on resume.
+      if unsaved is not None:
+        policy.save_checkpoint(out_dir / CHECKPOINT, unsaved)
+      raise
     finally:
       bar.close()
-      if own_workers:
+      if own_workers and workers is not None:
         workers.close()
         self._workers = None
 
@@ -303,20 +363,18 @@ def _append_csv(path: pathlib.Path, row: dict[str, float]) -> None:
 
 
 def _rewrite_csv(path: pathlib.Path, rows: list[dict[str, float]]) -> None:
-  tmp = path.with_suffix('.csv.tmp')
-  with tmp.open('w', newline='') as f:
+  with fileio.atomic_path(path) as tmp, tmp.open('w', newline='') as f:
     writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
     writer.writeheader()
     writer.writerows(rows)
-  tmp.replace(path)
 
 
 def plot_learning_curve(log: list[dict[str, float]],
                         path: pathlib.Path) -> None:
   """Episode return, velocity error, power and explained variance vs steps."""
-  import matplotlib  # pylint: disable=g-import-not-at-top
+  import matplotlib
   matplotlib.use('Agg')
-  import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+  import matplotlib.pyplot as plt
   steps = np.array([row['global_step'] for row in log]) / 1e6
   panels = (('episode_return', 'episode return'),
             ('velocity_error', '|v_t - v| (m/s)'),
@@ -334,10 +392,9 @@ def plot_learning_curve(log: list[dict[str, float]],
     ax.set_xlabel('environment steps (M)')
   fig.suptitle('PPO training (training rollouts, stochastic policy)')
   fig.tight_layout()
-  tmp = path.with_name(path.stem + '.tmp.png')
-  fig.savefig(tmp, dpi=100)
+  with fileio.atomic_path(path) as tmp:
+    fig.savefig(tmp, dpi=100, format='png')
   plt.close(fig)
-  tmp.replace(path)
 
 
 def log_summary(log: list[dict[str, float]], window: int = 20) -> dict:
@@ -373,14 +430,21 @@ def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
   Raises:
     policy.CheckpointError: Unreadable or incompatible checkpoint, or overrides
       that contradict it.
+    locks.FolderLockedError: Another run holds `out_dir`.
   """
   out_dir = pathlib.Path(out_dir)
-  out_dir.mkdir(parents=True, exist_ok=True)
+  with locks.folder_lock(out_dir):  # creates out_dir
+    return _run(config, out_dir, overrides, progress, command)
+
+
+def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
+         overrides: dict[str, Any] | None, progress: bool,
+         command: str | None) -> Trainer:
+  """`run` in a folder whose lock this process holds."""
   checkpoint = out_dir / CHECKPOINT
   # A run killed while writing a checkpoint leaves its temporary file; the
   # checkpoint itself is whole (os.replace), so the leftover is garbage.
-  for stale in out_dir.glob(CHECKPOINT + '.*.tmp'):
-    stale.unlink()
+  fileio.remove_torn_writes(out_dir)
   state = None
   if checkpoint.exists():
     state = policy.load_checkpoint(checkpoint)
@@ -411,8 +475,8 @@ def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
           f'({trainer.global_step} steps)', file=sys.stderr)
   elif (out_dir / LOG_CSV).exists():
     (out_dir / LOG_CSV).unlink()
-  (out_dir / CONFIG_JSON).write_text(
-      json.dumps(config.to_dict(), indent=2) + '\n')
+  fileio.write_text(out_dir / CONFIG_JSON,
+                    json.dumps(config.to_dict(), indent=2) + '\n')
 
   last_plot = [time.monotonic()]
 
@@ -433,94 +497,3 @@ def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
   policy.export_policy(trainer.state_dict(), out_dir, summary)
   return trainer
 
-
-# --- CLI ------------------------------------------------------------------
-
-def field_docs(cls) -> dict[str, str]:
-  """The docstring under each dataclass field (CleanRL's Args style)."""
-  tree = ast.parse(inspect.getsource(cls))
-  body = tree.body[0].body
-  docs = {}
-  for node, following in zip(body, body[1:]):
-    if (isinstance(node, ast.AnnAssign) and isinstance(following, ast.Expr)
-        and isinstance(following.value, ast.Constant)):
-      docs[node.target.id] = following.value.value
-  return docs
-
-
-def _parse_bool(text: str) -> bool:
-  if text.lower() in ('1', 'true', 'yes', 'on'):
-    return True
-  if text.lower() in ('0', 'false', 'no', 'off'):
-    return False
-  raise argparse.ArgumentTypeError(f'expected true/false, got {text!r}')
-
-
-def _parse_optional_float(text: str) -> float | None:
-  return None if text.lower() == 'none' else float(text)
-
-
-def _parse_ints(text: str) -> tuple[int, ...]:
-  return tuple(int(v) for v in text.split(','))
-
-
-def _parse_floats(text: str) -> tuple[float, ...]:
-  return tuple(float(v) for v in text.split(','))
-
-
-_PARSERS = {'int': int, 'float': float, 'bool': _parse_bool,
-            'float | None': _parse_optional_float,
-            'tuple[int, ...]': _parse_ints,
-            'tuple[float, ...]': _parse_floats}
-
-
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-  """One flag per PPOConfig field (`--learning-rate`), default = unset."""
-  docs = field_docs(policy.PPOConfig)
-  for f in dataclasses.fields(policy.PPOConfig):
-    parser.add_argument('--' + f.name.replace('_', '-'), dest=f.name,
-                        type=_PARSERS[f.type], default=None,
-                        help=f'{docs.get(f.name, "")} (default: {f.default})')
-
-
-def config_from_args(args: argparse.Namespace):
-  """(PPOConfig, the explicitly set fields) from parsed flags."""
-  overrides = {f.name: getattr(args, f.name)
-               for f in dataclasses.fields(policy.PPOConfig)
-               if getattr(args, f.name, None) is not None}
-  return policy.PPOConfig(**overrides), overrides
-
-
-def _train_command(args: argparse.Namespace) -> int:
-  config, overrides = config_from_args(args)
-  command = 'snake-suite ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
-  trainer = run(config, args.out, overrides, progress=not args.quiet,
-                command=command)
-  summary = log_summary(trainer.log)
-  print(json.dumps(summary, indent=2))
-  return 0
-
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'train', help='train the PPO gait controller (resumable)',
-      description='Train PPO on snake/track_velocity with the paper\'s '
-                  'schedule. Rerun with the same --out to resume.')
-  parser.add_argument('--out', required=True, help='run folder')
-  parser.add_argument('--quiet', action='store_true', help='no progress bar')
-  add_config_arguments(parser)
-  parser.set_defaults(func=_train_command)
-
-
-def main(argv: list[str] | None = None) -> int:
-  """`python -m snake_suite.agents.ppo.train --out DIR ...` (= `train`)."""
-  parser = argparse.ArgumentParser(prog='snake_suite.agents.ppo.train')
-  subparsers = parser.add_subparsers(dest='command', required=True)
-  add_subparser(subparsers)
-  args = parser.parse_args(['train'] + list(sys.argv[1:] if argv is None
-                                            else argv))
-  return args.func(args)
-
-
-if __name__ == '__main__':
-  sys.exit(main())

@@ -14,16 +14,30 @@ episode's target velocity, so the paper's "iterate over the schedule, one
 value per episode" holds across all copies together and a rollout sees every
 target velocity at once.
 
+`RolloutWorkers.state_dict` captures every copy exactly (MuJoCo state,
+random state, the task's and composer's counters, observation buffers), so
+a checkpoint at an update boundary resumes the episodes in flight as if the
+run had never stopped (`env_state`, `restore_env_state`).
+
+Workers ignore SIGINT: a Ctrl-C in a terminal reaches the whole process
+group, and only the learner acts on it (it checkpoints, then closes them).
+
 This module does not import torch: workers start fast and stay small.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import dataclasses
 import multiprocessing as mp
-from typing import NamedTuple, Sequence
+import pickle
+import signal
+from typing import Any, Iterator, NamedTuple, Sequence
 
+import mujoco
 import numpy as np
+from dm_control.composer.observation import obs_buffer
 
 from snake_suite import suite
 from snake_suite.tasks import snake
@@ -70,6 +84,153 @@ def reset_with_target(env, target_velocity: float):
   return timestep
 
 
+# --- Exact state of an environment copy ---------------------------------------
+#
+# What the next `env.step` reads, as plain data (numpy arrays, numbers,
+# strings, lists, dicts) that a weights_only checkpoint can hold once the
+# learner turns the arrays into tensors. `restore_env_state` makes an
+# environment built from the same spec (any seed) step on bit for bit.
+
+# Every part of mjData that the integration reads: positions, velocities,
+# actuator activations, the constraint solver's warm start, ctrl, applied
+# forces, mocap, userdata, plugin state.
+PHYSICS_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_PLAIN = (bool, int, float, str, type(None), np.ndarray, np.generic)
+
+
+def _plain_attributes(obj) -> dict[str, Any]:
+  """The attributes of `obj` holding plain data, arrays copied.
+
+  The task and composer keep what the next step reads in private attributes
+  (the episode and its step, the target velocity, the last step's velocity
+  and power, whether the next step resets). Taking every plain attribute,
+  constants included, does not miss a counter added later; the objects
+  (entities, physics, observables) are rebuilt alike by any environment of
+  the same spec.
+  """
+  state = {}
+  for name, value in vars(obj).items():
+    if isinstance(value, np.ndarray) and value.dtype.kind in 'biuf':
+      state[name] = value.copy()
+    elif isinstance(value, _PLAIN) and not isinstance(value, np.ndarray):
+      state[name] = value
+  return state
+
+
+def _restore_attributes(obj, state: dict[str, Any]) -> None:
+  for name, value in state.items():
+    if isinstance(getattr(obj, name, None), np.generic):
+      value = np.asarray(value)[()]  # a checkpoint holds it as a 0-d array.
+    elif isinstance(value, np.ndarray):
+      value = value.copy()
+    setattr(obj, name, value)
+
+
+def _random_state(rng: np.random.RandomState) -> dict[str, Any]:
+  kind, keys, pos, has_gauss, cached_gaussian = rng.get_state()
+  if kind != 'MT19937':
+    raise ValueError(f'unsupported random state {kind!r}')
+  # int64: torch has no portable uint32 tensors.
+  return {'keys': keys.astype(np.int64), 'pos': int(pos),
+          'has_gauss': int(has_gauss),
+          'cached_gaussian': float(cached_gaussian)}
+
+
+def _set_random_state(rng: np.random.RandomState,
+                      state: dict[str, Any]) -> None:
+  rng.set_state(('MT19937', np.asarray(state['keys']).astype(np.uint32),
+                 int(state['pos']), int(state['has_gauss']),
+                 float(state['cached_gaussian'])))
+
+
+def _in_flight(item) -> dict[str, Any]:
+  return {'timestamp': item.timestamp, 'delay': item.delay,
+          'value': np.array(item.value)}
+
+
+def _observation_state(updater) -> dict[str, Any]:
+  """composer's observation buffers and schedules.
+
+  With the default observables (no delay, buffer of one) the next step
+  recomputes every observation, but a delayed or stacked observable reads
+  values the previous steps left here.
+  """
+
+  return {
+      'step_counter': updater._step_counter,
+      'observables': [
+          {'schedule': [list(item) for item in enabled.update_schedule],
+           'arrived': [_in_flight(o) for o in enabled.buffer._arrived_deque],
+           'pending': [_in_flight(o) for o in enabled.buffer._pending_deque]}
+          for enabled in updater._enabled_list]}
+
+
+def _restore_observations(updater, state: dict[str, Any]) -> None:
+
+  enabled_list = list(updater._enabled_list)
+  if len(enabled_list) != len(state['observables']):
+    raise ValueError(f"state has {len(state['observables'])} observables, "
+                     f'the environment {len(enabled_list)}')
+  updater._step_counter = int(state['step_counter'])
+
+  def items(saved):
+    return (obs_buffer.InFlightObservation(
+        s['timestamp'], s['delay'], np.array(s['value'])) for s in saved)
+
+  for enabled, saved in zip(enabled_list, state['observables']):
+    enabled.update_schedule = collections.deque(
+        tuple(item) for item in saved['schedule'])
+    buffer = enabled.buffer
+    buffer._arrived_deque = collections.deque(
+        items(saved['arrived']), maxlen=buffer._arrived_deque.maxlen)
+    buffer._pending_deque = collections.deque(items(saved['pending']))
+
+
+def env_state(env) -> dict[str, Any]:
+  """Everything the next `env.step` of a composer environment reads.
+
+  Taken between steps (at an update boundary). Plain data: numpy arrays,
+  numbers, strings, lists and dicts.
+  """
+  model, data = env.physics.model.ptr, env.physics.data.ptr
+  physics = np.empty(mujoco.mj_stateSize(model, PHYSICS_STATE))
+  mujoco.mj_getState(model, data, physics, PHYSICS_STATE)
+
+  return {'physics': physics,
+          'random_state': _random_state(env.random_state),
+          'task': _plain_attributes(env.task),
+          'environment': _plain_attributes(env),
+          'episode_step_count': env._hooks._episode_step_count,
+          'observations': _observation_state(env._observation_updater)}
+
+
+def restore_env_state(env, state: dict[str, Any]) -> None:
+  """Puts `env` where `env_state` found its environment.
+
+  `env` is built from the same spec; its seed does not matter. A reset
+  first compiles its physics and binds the task as any episode start does;
+  then the saved state overwrites all that the reset chose.
+  """
+  env.reset()
+  model, data = env.physics.model.ptr, env.physics.data.ptr
+  physics = np.asarray(state['physics'], np.float64)
+  if physics.shape != (mujoco.mj_stateSize(model, PHYSICS_STATE),):
+    raise ValueError(f'physics state of size {physics.size}, the model '
+                     f'needs {mujoco.mj_stateSize(model, PHYSICS_STATE)}')
+  mujoco.mj_setState(model, data, physics, PHYSICS_STATE)
+  # The position- and velocity-dependent quantities (site positions,
+  # sensors) that the next step reads before integrating: the last
+  # substep's mj_step1 (dm_control's legacy step) computed them from the
+  # same state.
+  mujoco.mj_step1(model, data)
+  _set_random_state(env.random_state, state['random_state'])
+  _restore_attributes(env.task, state['task'])
+  _restore_attributes(env, state['environment'])
+
+  env._hooks._episode_step_count = int(state['episode_step_count'])
+  _restore_observations(env._observation_updater, state['observations'])
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvSpec:
   """What a worker needs to build its environment copies (picklable)."""
@@ -81,6 +242,15 @@ class EnvSpec:
     kwargs = dict(self.task_kwargs)
     kwargs['random'] = seed
     return suite.load(self.domain_name, self.task_name, task_kwargs=kwargs)
+
+  def dims(self) -> tuple[int, int]:
+    """(observation size, action size) of the task, from its specs."""
+    env = self.make(0)
+    obs_dim = sum(int(np.prod(env.observation_spec()[k].shape))
+                  for k in snake.OBSERVATION_KEYS)
+    act_dim = int(np.prod(env.action_spec().shape))
+    env.close()
+    return obs_dim, act_dim
 
 
 class StepBatch(NamedTuple):
@@ -155,37 +325,78 @@ class _EnvGroup:
   def episode_counts(self) -> np.ndarray:
     return self._episode_counts.copy()
 
+  def get_state(self) -> dict[str, Any]:
+    return {'episode_counts': self._episode_counts.copy(),
+            'envs': [env_state(env) for env in self._envs]}
+
+  def set_state(self, state: dict[str, Any]) -> None:
+    if len(state['envs']) != len(self._envs):
+      raise ValueError(f"state of {len(state['envs'])} copies, this worker "
+                       f'has {len(self._envs)}')
+    self._first_episode = int(state['first_episode'])
+    self._episode_counts = np.array(state['episode_counts'], np.int64)
+    for env, saved in zip(self._envs, state['envs']):
+      restore_env_state(env, saved)
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+  """Blocks SIGINT in this thread while worker processes are started.
+
+  A child inherits the mask, so it cannot take a Ctrl-C (and print a
+  traceback) before `_worker_main` ignores SIGINT. A Ctrl-C meanwhile
+  reaches the learner when the block ends.
+  """
+  if not hasattr(signal, 'pthread_sigmask'):
+    yield
+    return
+  previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+  try:
+    yield
+  finally:
+    signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
 
 def _worker_main(remote, parent_remote, group_args) -> None:
-  """Worker process loop: builds its copies, then answers commands."""
+  """Worker process loop: builds its copies, then answers commands.
+
+  It ignores SIGINT (the learner handles a Ctrl-C and closes the workers),
+  and ends quietly once the learner closes the pipe or goes away, even in
+  the middle of a message: the learner is the one to report.
+  """
+  signal.signal(signal.SIGINT, signal.SIG_IGN)
+  if hasattr(signal, 'pthread_sigmask'):
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
   parent_remote.close()
   try:
     group = _EnvGroup(*group_args)
   except BaseException as e:  # Report build errors instead of hanging.
-    remote.send(('error', repr(e)))
+    with contextlib.suppress(OSError):
+      remote.send(('error', repr(e)))
     remote.close()
     return
-  remote.send(('ready', None))
-  while True:
-    try:
+  commands = {'step': group.step,
+              'reset': lambda _: group.reset(),
+              'episode_counts': lambda _: group.episode_counts,
+              'get_state': lambda _: group.get_state(),
+              'set_state': group.set_state}
+  try:
+    remote.send(('ready', None))
+    while True:
       command, data = remote.recv()
-    except EOFError:
-      break
-    try:
-      if command == 'step':
-        remote.send(('ok', group.step(data)))
-      elif command == 'reset':
-        remote.send(('ok', group.reset()))
-      elif command == 'episode_counts':
-        remote.send(('ok', group.episode_counts))
-      elif command == 'close':
-        remote.send(('ok', None))
+      if command == 'close':
         break
-      else:
-        raise ValueError(f'unknown command {command!r}')
-    except Exception as e:  # pylint: disable=broad-except
-      remote.send(('error', f'{type(e).__name__}: {e}'))
-  remote.close()
+      try:
+        if command not in commands:
+          raise ValueError(f'unknown command {command!r}')
+        reply = ('ok', commands[command](data))
+      except Exception as e:
+        reply = ('error', f'{type(e).__name__}: {e}')
+      remote.send(reply)
+  except (EOFError, OSError, pickle.UnpicklingError):
+    pass  # The learner has gone or stopped mid-message: nothing to answer.
+  finally:
+    remote.close()
 
 
 class RolloutWorkers:
@@ -220,17 +431,22 @@ class RolloutWorkers:
     self._remotes, self._processes = [], []
     if num_workers:
       context = mp.get_context(START_METHOD)
-      for group_args in args:
-        remote, work_remote = context.Pipe()
-        process = context.Process(target=_worker_main,
-                                  args=(work_remote, remote, group_args),
-                                  daemon=True)
-        process.start()
-        work_remote.close()
-        self._remotes.append(remote)
-        self._processes.append(process)
-      for remote in self._remotes:
-        self._receive(remote)
+      try:
+        for group_args in args:
+          remote, work_remote = context.Pipe()
+          process = context.Process(target=_worker_main,
+                                    args=(work_remote, remote, group_args),
+                                    daemon=True)
+          with _sigint_blocked():
+            process.start()
+          work_remote.close()
+          self._remotes.append(remote)
+          self._processes.append(process)
+        for remote in self._remotes:
+          self._receive(remote)
+      except BaseException:  # A Ctrl-C meanwhile: no worker outlives us.
+        self.close()
+        raise
 
   def _receive(self, remote):
     try:
@@ -275,18 +491,59 @@ class RolloutWorkers:
           self._broadcast('episode_counts', [None] * len(self._remotes)))
     return int(self._first_episode + counts.max() * self.num_envs)
 
+  def state_dict(self) -> dict[str, Any]:
+    """Every copy's exact state and episode counters, as plain data.
+
+    Taken between steps; `load_state_dict` on workers of the same layout
+    (any seed) continues the episodes in flight bit for bit.
+
+    Raises:
+      RuntimeError: The workers are closed.
+    """
+    if self._local is None and not self._remotes:
+      raise RuntimeError('the rollout workers are closed')
+    if self._local:
+      groups = [self._local.get_state()]
+    else:
+      groups = self._broadcast('get_state', [None] * len(self._remotes))
+    return {'first_episode': self._first_episode, 'num_envs': self.num_envs,
+            'groups': groups}
+
+  def load_state_dict(self, state: dict[str, Any]) -> None:
+    """Restores `state_dict()` of workers with this layout.
+
+    Raises:
+      ValueError: The state has another number of workers or copies.
+    """
+    groups = state['groups']
+    layout = (int(state['num_envs']), len(groups))
+    if layout != (self.num_envs, max(len(self._remotes), 1)):
+      raise ValueError(
+          f'state of {layout[0]} copies in {layout[1]} groups; these '
+          f'workers have {self.num_envs} in {max(len(self._remotes), 1)}')
+    first_episode = int(state['first_episode'])
+    groups = [dict(g, first_episode=first_episode) for g in groups]
+    if self._local:
+      self._local.set_state(groups[0])
+    else:
+      self._broadcast('set_state', groups)
+    self._first_episode = first_episode
+
   def close(self) -> None:
+    """Stops the workers, also after an interrupted command.
+
+    It does not wait for answers: after a Ctrl-C a reply may be unread, or
+    half read. A worker stops at `close`, or when the pipe closes.
+    """
     for remote in self._remotes:
-      try:
+      with contextlib.suppress(OSError):
         remote.send(('close', None))
-        remote.recv()
-      except (BrokenPipeError, EOFError, OSError):
-        pass
       remote.close()
     for process in self._processes:
       process.join(timeout=5)
       if process.is_alive():
         process.terminate()
+        process.join(timeout=5)
     self._remotes, self._processes = [], []
 
   def __enter__(self):

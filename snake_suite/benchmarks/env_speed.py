@@ -10,7 +10,6 @@ the best round.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import time
@@ -18,9 +17,9 @@ import time
 import mujoco
 import numpy as np
 
-from snake_suite.protocol import evaluation
 from snake_suite import suite
 from snake_suite.agents import gait
+from snake_suite.protocol import evaluation
 
 GOAL_RATIO = 0.85
 
@@ -89,17 +88,3 @@ def format_result(result: BenchResult) -> str:
       f'ratio env / raw: {result.ratio:.2f} (goal >= {GOAL_RATIO})',
   ])
 
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'bench', help='Environment steps/s against raw MuJoCo steps/s.')
-  parser.add_argument('--steps', type=int, default=1000)
-  parser.add_argument('--rounds', type=int, default=3)
-  parser.set_defaults(func=_main)
-
-
-def _main(args: argparse.Namespace) -> int:
-  if args.steps < 1 or args.rounds < 1:
-    raise ValueError('--steps and --rounds must be >= 1.')
-  print(format_result(bench_env(args.steps, args.rounds)))
-  return 0

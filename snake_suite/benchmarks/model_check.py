@@ -18,15 +18,14 @@ Bayesian optimisation (`snake_suite.benchmarks.validation`).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 
 import mujoco
 import numpy as np
 
-from snake_suite.protocol import evaluation
 from snake_suite import suite
 from snake_suite.agents import gait
+from snake_suite.protocol import evaluation
 
 GROUNDED_TOLERANCE = 1e-3  # m beyond the contact margin: a wheel this close
 # to the floor counts as down (MuJoCo holds contacts at the margin).
@@ -162,36 +161,3 @@ def format_report(result: dict) -> str:
                f'finer: {result["rank_correlation"]:.3f}')
   return '\n'.join(lines)
 
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'model-check', help='Measure timestep convergence, wheel slip and '
-      "ground contact of the snake model, or (--against-authors) compare it "
-      "with the authors' logged Bayesian optimisation.")
-  parser.add_argument('--against-authors', action='store_true',
-                      help="run the authors' BO protocol (bands 0, 3, 4, 8; "
-                           '10 + 100 evaluations; maximised velocity) and '
-                           'compare with their logs')
-  parser.add_argument('--out', default='runs/authors_check',
-                      help='folder of the --against-authors run (resumable)')
-  parser.add_argument('--steps', type=int, default=600,
-                      help='Control steps per episode (default 600).')
-  parser.add_argument('--gaits', type=int, default=16,
-                      help='Table-1 gaits in the rank correlation.')
-  parser.add_argument('--seed', type=int, default=0)
-  parser.set_defaults(func=_main)
-
-
-def _main(args: argparse.Namespace) -> int:
-  if args.against_authors:
-    from snake_suite.benchmarks import validation  # pylint: disable=g-import-not-at-top
-    table = validation.run(args.out)
-    if table is None:
-      print(f'partial run saved in {args.out}; rerun to resume.')
-      return 0
-    print(validation.format_table(table))
-    return 0
-  if args.steps < 50 or args.gaits < 3:
-    raise ValueError('--steps must be >= 50 and --gaits >= 3.')
-  print(format_report(run(args.steps, args.gaits, args.seed)))
-  return 0

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
-import json
 import os
 import pathlib
 import statistics
@@ -71,7 +70,7 @@ def measure_collection(layouts=LAYOUTS, rounds: int = 3,
 
 # --- SB3 side ---------------------------------------------------------------
 
-def _check_sb3() -> None:
+def check_sb3() -> None:
   """Raises ValueError with the install line if SB3 or gymnasium is missing."""
   for name in ('gymnasium', 'stable_baselines3'):
     if importlib.util.find_spec(name) is None:
@@ -82,11 +81,14 @@ def _check_sb3() -> None:
 
 def _make_sb3(config: ppo.PPOConfig, total_steps: int):
   """SB3 PPO configured like `config`: same copies, schedule, nets, losses."""
-  import torch  # pylint: disable=g-import-not-at-top
-  from stable_baselines3 import PPO  # pylint: disable=g-import-not-at-top
-  from stable_baselines3.common import monitor  # pylint: disable=g-import-not-at-top
-  from stable_baselines3.common import vec_env  # pylint: disable=g-import-not-at-top
-  from snake_suite.wrappers import gym_env  # pylint: disable=g-import-not-at-top
+  import torch
+  from stable_baselines3 import PPO
+  from stable_baselines3.common import (
+    monitor,
+    vec_env,
+  )
+
+  from snake_suite.wrappers import gym_env
 
   schedule = ppo.train.target_schedule(config)
   n = config.num_envs
@@ -253,7 +255,7 @@ def _last_round(returns: list[float], config: ppo.PPOConfig) -> float | None:
   return float(np.mean(returns[-config.num_envs:])) if returns else None
 
 
-def _markdown(collection, training, config) -> str:
+def markdown(collection, training, config) -> str:
   lines = ['## Rollout workers (collection only, untrained policy)', '',
            '| workers | copies/worker | steps/s (median) | rounds |',
            '|---|---|---|---|']
@@ -284,39 +286,3 @@ def _markdown(collection, training, config) -> str:
           'x on free cores')
   return '\n'.join(lines) + '\n'
 
-
-def _bench_command(args) -> int:
-  config, _ = ppo.train.config_from_args(args)
-  out = pathlib.Path(args.out)
-  out.mkdir(parents=True, exist_ok=True)
-  collection = measure_collection(rounds=args.rounds)
-  print(_markdown(collection, None, config), flush=True)
-  training = None
-  if args.steps > 0:
-    _check_sb3()
-    training = compare_training(config, args.steps, args.chunk, args.anchor)
-  result = {'config': config.to_dict(), 'collection': collection,
-            'training': training}
-  (out / 'bench_ppo.json').write_text(json.dumps(result, indent=2) + '\n')
-  text = _markdown(collection, training, config)
-  (out / 'bench_ppo.md').write_text(text)
-  print(text)
-  return 0
-
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'bench-ppo', help='PPO training throughput: in-house vs SB3',
-      description=__doc__.split('\n\n')[0])
-  parser.add_argument('--out', default='runs/bench_ppo', help='result folder')
-  parser.add_argument('--steps', type=int, default=200_000,
-                      help='training steps of each PPO (0: workers only)')
-  parser.add_argument('--chunk', type=int, default=32_768,
-                      help='steps per alternating training piece')
-  parser.add_argument('--anchor', action='store_true',
-                      help='also train SB3 with one copy, n_steps 2048, '
-                           'minibatch 64 (the issue\'s anchor)')
-  parser.add_argument('--rounds', type=int, default=3,
-                      help='rounds of the worker measurement')
-  ppo.train.add_config_arguments(parser)
-  parser.set_defaults(func=_bench_command)

@@ -21,11 +21,12 @@ longer) are far from aliasing with the step.
 
 from __future__ import annotations
 
-import importlib.resources
 from typing import Mapping
 
 import numpy as np
 import pandas as pd
+
+from snake_suite.protocol import tables
 
 AUTHORS_BANDS = (0, 3, 4, 8)
 LOGGED_POWER_DIVISOR = 3.6  # their log holds mean power / 3.6.
@@ -37,8 +38,7 @@ OURS_FILE = 'authors_check_results.csv'
 
 
 def _shipped(name: str) -> pd.DataFrame:
-  path = importlib.resources.files('snake_suite') / 'pretrained' / name
-  with path.open('rb') as f:
+  with tables.shipped(name).open('rb') as f:
     return pd.read_csv(f)
 
 
@@ -107,7 +107,7 @@ def run(out_dir: str, *, task_kwargs: Mapping | None = None,
   Returns:
     The comparison table, or None while the run is incomplete.
   """
-  from snake_suite.agents import bayesopt  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import bayesopt
   table = bayesopt.bayesopt(out_dir, bands=AUTHORS_BANDS,
                             objective='velocity', n_startup=n_startup,
                             n_guided=n_guided, steps=steps, skip=skip,

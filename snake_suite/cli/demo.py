@@ -12,6 +12,7 @@ import argparse
 import numpy as np
 
 from snake_suite import suite
+from snake_suite.cli import CommandError, arguments
 from snake_suite.physics import energy
 
 # The grid's most efficient gait near 0.15 m/s (README, Figure 4), so that
@@ -24,7 +25,7 @@ DEMO_TARGET = 0.15  # m/s
 def run_demo(steps: int = 300, skip: int = 100,
              gait: tuple[float, float, float, float] = DEMO_GAIT) -> dict:
   """Runs the gait for `steps` control steps; averages after `skip`."""
-  from snake_suite.agents import GaitEquation  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import GaitEquation
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'target_velocity': DEMO_TARGET, 'episode_steps': steps, 'random': 0})
   policy = GaitEquation(*gait)
@@ -43,17 +44,14 @@ def run_demo(steps: int = 300, skip: int = 100,
               mean_reward=float(np.mean(reward)))
 
 
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'demo', help='Run one short gait-equation episode; print speed and '
-      'power.')
-  parser.add_argument('--steps', type=int, default=300)
-  parser.set_defaults(func=_main)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument('--steps', type=arguments.positive_int, default=300,
+                      help='control steps (>= 2)')
 
 
-def _main(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
   if args.steps < 2:
-    raise ValueError('--steps must be >= 2.')
+    raise CommandError(f'--steps must be >= 2, got {args.steps}.')
   result = run_demo(args.steps, skip=min(100, args.steps // 2))
   omega, y, amplitude, lam = DEMO_GAIT
   print(f'gait equation omega={omega} pi rad/s, y={y}, A={amplitude} deg, '

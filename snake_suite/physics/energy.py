@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ['GRAVITY', 'PHI_DOT_MAX', 'joint_power', 'total_power',
+    'power_profile', 'normalised_power', 'appv', 'cost_of_transport',
+    'rolling_limit_speed', 'power_floor']
+
 GRAVITY = 9.81  # m/s^2
 # Maximum joint speed in the normalised power P_hat. The paper leaves it out;
 # the authors' code divides by 25 rad/s (the `bing2019` preset's

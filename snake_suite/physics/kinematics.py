@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ['TARGET_DISTANCE', 'heading', 'progress_velocity', 'target_point',
+    'head_progress', 'yaw', 'heading_error']
+
 # The authors place a target point this far ahead of the head, on the world
 # x axis, at the start of every step: their velocity is the head's progress
 # towards it and their gait steers at it.

@@ -24,7 +24,9 @@ ratios, as in the paper. Where v <= 0 they are inf.
 action`; `snake_suite.agents.gait_engine` computes the same figures for many gaits at
 once with `mujoco.rollout`. Both hand their per-step velocities and joint
 powers to `summarise`, so the figures are defined in one place. Results are
-table rows (`RESULT_COLUMNS`, units in the names), written by `write_table`.
+table rows (`result_columns(n_joints)`, units in the names; `RESULT_COLUMNS`
+for the default 8-joint snake), written by `write_table`. The number of
+joints is the evaluated snake's, read from its environment.
 """
 
 from __future__ import annotations
@@ -32,16 +34,24 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import tempfile
+import re
 from typing import Callable, Iterable, Mapping
 
 import dm_env
 import numpy as np
 import pandas as pd
 
+from snake_suite import suite
 from snake_suite.physics import energy
 from snake_suite.tasks import snake
-from snake_suite import suite
+from snake_suite.utils import fileio
+
+__all__ = ['EPISODE_STEPS', 'SKIP_STEPS', 'profile_columns', 'table_joints',
+    'metric_columns', 'result_columns', 'N_JOINTS', 'PROFILE_COLUMNS',
+    'METRIC_COLUMNS', 'RESULT_COLUMNS', 'ProtocolConstants',
+    'protocol_constants', 'check_protocol', 'make_environment',
+    'model_fingerprint', 'summarise', 'EvalResult', 'evaluate',
+    'record_actions', 'results_table', 'write_table', 'read_table']
 
 EPISODE_STEPS = 1000  # the paper's test run.
 SKIP_STEPS = 200  # steps of acceleration left out.
@@ -53,17 +63,41 @@ def profile_columns(n_joints: int) -> tuple[str, ...]:
   return tuple(f'power_j{j}_w' for j in range(1, n_joints + 1))
 
 
-N_JOINTS = 8  # joints of the default snake: the tables' usual columns.
-PROFILE_COLUMNS = profile_columns(N_JOINTS)
-METRIC_COLUMNS = ('velocity_mps', 'head_progress_mps', 'power_w'
-                  ) + PROFILE_COLUMNS + (
-                      'normalised_power', 'appv_j_per_m', 'cot',
-                      'p_over_floor')
-# Every table row: controller metadata, the figures, then protocol settings.
-RESULT_COLUMNS = ('controller',) + METRIC_COLUMNS + (
-    'diverged', 'target_velocity_mps', 'steps', 'skip', 'seed')
+_PROFILE_COLUMN = re.compile(r'power_j([1-9][0-9]*)_w')
 
-_FILE_MODE = 0o644  # result tables are for everyone to read.
+
+def table_joints(columns: Iterable[str]) -> int:
+  """The joints a table's (or row's) power profile covers: its highest j.
+
+  0 for columns without a profile. Tables hold one profile column per joint
+  of the snake that produced them, so snakes of any size share the format.
+  """
+  indices = [int(m.group(1)) for m in map(_PROFILE_COLUMN.fullmatch,
+                                          map(str, columns)) if m]
+  return max(indices, default=0)
+
+
+def metric_columns(n_joints: int) -> tuple[str, ...]:
+  """The figures of a snake with `n_joints` joints, in table order."""
+  return (('velocity_mps', 'head_progress_mps', 'power_w') +
+          profile_columns(n_joints) +
+          ('normalised_power', 'appv_j_per_m', 'cot', 'p_over_floor'))
+
+
+def result_columns(n_joints: int) -> tuple[str, ...]:
+  """Every table row: controller, the figures, then protocol settings."""
+  return (('controller',) + metric_columns(n_joints) +
+          ('diverged', 'target_velocity_mps', 'steps', 'skip', 'seed'))
+
+
+# The default snake's (8 joints) columns, those of the shipped tables. Code
+# handling any snake takes them from `table_joints` or the environment
+# (`protocol_constants(env).n_joints`) instead.
+N_JOINTS = 8
+PROFILE_COLUMNS = profile_columns(N_JOINTS)
+METRIC_COLUMNS = metric_columns(N_JOINTS)
+RESULT_COLUMNS = result_columns(N_JOINTS)
+
 
 Policy = Callable[[dm_env.TimeStep], np.ndarray]
 
@@ -171,8 +205,11 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
       `step_velocity`; NaN figures if None.
 
   Returns:
-    A dict from each metric name (`METRIC_COLUMNS`, with one profile column
-    per joint) to an array of shape (...).
+    A dict from each metric name (`metric_columns(constants.n_joints)`: one
+    profile column per joint) to an array of shape (...).
+
+  Raises:
+    ValueError: The power has another number of joints than the snake.
   """
   velocity = np.asarray(step_velocity, dtype=np.float64)[..., skip:].mean(-1)
   if step_head_progress is None:
@@ -182,6 +219,9 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
         ..., skip:].mean(-1)
   profile = energy.power_profile(
       np.asarray(step_joint_power, dtype=np.float64)[..., skip:, :])
+  if profile.shape[-1] != constants.n_joints:
+    raise ValueError(f'step_joint_power has {profile.shape[-1]} joints, the '
+                     f'snake {constants.n_joints}.')
   power = profile.sum(axis=-1)
   c = constants
   floor = c.power_floor(velocity)
@@ -231,10 +271,7 @@ class EvalResult:
 
 
 def _nan_figures(n_joints: int) -> dict[str, np.ndarray]:
-  figures = {c: np.array(np.nan) for c in METRIC_COLUMNS
-             if c not in PROFILE_COLUMNS}
-  figures.update({c: np.array(np.nan) for c in profile_columns(n_joints)})
-  return figures
+  return {c: np.array(np.nan) for c in metric_columns(n_joints)}
 
 
 def evaluate(policy: Policy, target_velocity: float | None = None,
@@ -252,8 +289,9 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
     task_kwargs: Further task or snake constants (see `suite.load`).
 
   Returns:
-    An `EvalResult`; a diverged simulation ends the episode and gives NaN
-    figures with `diverged=True` instead of raising.
+    An `EvalResult` with one power-profile entry per joint of the snake
+    (`task_kwargs` may change its size); a diverged simulation ends the
+    episode and gives NaN figures with `diverged=True` instead of raising.
 
   Raises:
     ValueError: Invalid steps/skip or task arguments, or a bad action.
@@ -314,9 +352,14 @@ def record_actions(policy: Policy, steps: int, seed: int = 0,
 
 def results_table(rows: Iterable[Mapping],
                   leading: tuple[str, ...] = ()) -> pd.DataFrame:
-  """Rows to a DataFrame: `leading` columns, `RESULT_COLUMNS`, the rest."""
+  """Rows to a DataFrame: `leading` columns, the result columns, the rest.
+
+  The result columns are `result_columns` of the rows' snake, so every
+  joint's power sits in the profile whatever the snake's size.
+  """
   table = pd.DataFrame(list(rows))
-  known = [c for c in leading + RESULT_COLUMNS if c in table.columns]
+  order = leading + result_columns(table_joints(table.columns))
+  known = [c for c in order if c in table.columns]
   extra = [c for c in table.columns if c not in known]
   return table[known + extra]
 
@@ -324,27 +367,14 @@ def results_table(rows: Iterable[Mapping],
 def write_table(table: pd.DataFrame, path: str | os.PathLike) -> None:
   """Writes CSV (gzip for a .gz path) atomically, floats round-tripping.
 
-  The file appears complete or not at all: it is written under a temporary
-  name in the same folder, then renamed.
+  The file appears complete or not at all (`fileio.atomic_path`).
   """
   path = os.fspath(path)
-  folder = os.path.dirname(os.path.abspath(path))
-  os.makedirs(folder, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.',
-                             suffix='.tmp', dir=folder)
-  os.close(fd)
-  try:
-    compression = 'gzip' if path.endswith('.gz') else None
-    # mtime=0: the same table gives the same bytes.
-    if compression:
-      compression = {'method': 'gzip', 'mtime': 0}
+  # mtime=0: the same table gives the same bytes.
+  compression = ({'method': 'gzip', 'mtime': 0} if path.endswith('.gz')
+                 else None)
+  with fileio.atomic_path(path) as tmp:
     table.to_csv(tmp, index=False, compression=compression)
-    os.chmod(tmp, _FILE_MODE)  # mkstemp's files are private (0600).
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.remove(tmp)
-    raise
 
 
 def read_table(path_or_buffer) -> pd.DataFrame:

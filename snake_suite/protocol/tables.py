@@ -22,6 +22,10 @@ import pandas as pd
 import snake_suite
 from snake_suite.protocol import evaluation
 
+__all__ = ['PACKAGE_FOLDER', 'TABLES', 'METADATA', 'shipped',
+    'read_shipped_table', 'read_shipped_json', 'load_baseline_table',
+    'table_or_shipped', 'baseline_metadata', 'export']
+
 PACKAGE_FOLDER = 'pretrained'
 TABLES = {
     'grid': 'grid_results.csv.gz',  # the 6480 Table 1 sets.
@@ -31,13 +35,36 @@ TABLES = {
 METADATA = 'baselines_meta.json'
 
 
-def _resource(name: str):
+def shipped(name: str):
+  """A file shipped in the package's `pretrained/` folder (may not exist)."""
   return importlib.resources.files('snake_suite').joinpath(PACKAGE_FOLDER,
                                                             name)
 
 
+def read_shipped_table(name: str) -> pd.DataFrame:
+  """A shipped results table, validated like any other (`read_table`).
+
+  Raises:
+    FileNotFoundError: The package was installed without it.
+  """
+  with importlib.resources.as_file(shipped(name)) as path:
+    if not path.exists():
+      raise FileNotFoundError(f'{path} is missing: it was not shipped with '
+                              'this installation.')
+    return evaluation.read_table(path)
+
+
+def read_shipped_json(name: str) -> dict:
+  """A shipped JSON file (metadata of the shipped runs)."""
+  resource = shipped(name)
+  if not resource.is_file():
+    raise FileNotFoundError(f'{resource} is missing: it was not shipped '
+                            'with this installation.')
+  return json.loads(resource.read_text(encoding='utf-8'))
+
+
 def load_baseline_table(name: str) -> pd.DataFrame:
-  """One shipped table, in the shared result format (units in the names).
+  """One shipped baseline table, in the shared result format.
 
   Args:
     name: 'grid', 'bayesopt' or 'bayesopt_best'.
@@ -49,17 +76,27 @@ def load_baseline_table(name: str) -> pd.DataFrame:
   if name not in TABLES:
     raise ValueError(f'Unknown baseline table {name!r}; valid: '
                      f'{sorted(TABLES)}.')
-  resource = _resource(TABLES[name])
-  with importlib.resources.as_file(resource) as path:
-    if not path.exists():
-      raise FileNotFoundError(f'{path} is missing: the baselines were not '
-                              'shipped with this installation.')
-    return evaluation.read_table(path)
+  return read_shipped_table(TABLES[name])
+
+
+def table_or_shipped(path: str | os.PathLike | None, name: str
+                     ) -> pd.DataFrame:
+  """The table at `path`, or the shipped baseline `name` if path is None.
+
+  Raises:
+    FileNotFoundError: `path` does not exist (it is never silently
+      replaced by the shipped table).
+  """
+  if path is None:
+    return load_baseline_table(name)
+  if not os.path.isfile(path):
+    raise FileNotFoundError(f'No results table at {path}.')
+  return evaluation.read_table(path)
 
 
 def baseline_metadata() -> dict:
   """Commands, versions, settings and wall times of the shipped runs."""
-  return json.loads(_resource(METADATA).read_text(encoding='utf-8'))
+  return read_shipped_json(METADATA)
 
 
 def _run_record(out_dir: str, command: str) -> dict:

@@ -13,6 +13,13 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from snake_suite.protocol import evaluation
+from snake_suite.protocol.envelope import (
+  DEFAULT_BINS,
+  POWER,
+  VELOCITY,
+  lower_envelope,
+  valid_rows,
+)
 from snake_suite.reporting import figures
 
 FIGURE5_VELOCITY = 0.25  # m/s, the paper's Figure 5.
@@ -22,7 +29,7 @@ SPEED_TOLERANCE = 0.01  # m/s
 
 def figure3(ppo_rows: pd.DataFrame, grid: pd.DataFrame | None = None,
             bayesopt: pd.DataFrame | None = None,
-            bins: int = figures.DEFAULT_BINS) -> Figure:
+            bins: int = DEFAULT_BINS) -> Figure:
   """Power against velocity: grid points, BO diamonds, PPO points.
 
   The axes span the PPO's velocities (plus a margin) and a few times the
@@ -36,23 +43,23 @@ def figure3(ppo_rows: pd.DataFrame, grid: pd.DataFrame | None = None,
     bins: Velocity bins of the grid's lower envelope.
   """
   fig, ax = figures.new_figure()
-  ppo_valid = figures.valid_rows(ppo_rows)
-  v_max = 1.2 * float(ppo_valid[figures.VELOCITY].max()) if len(
+  ppo_valid = valid_rows(ppo_rows)
+  v_max = 1.2 * float(ppo_valid[VELOCITY].max()) if len(
       ppo_valid) else None
-  tops = [float(ppo_valid[figures.POWER].max())] if len(ppo_valid) else []
+  tops = [float(ppo_valid[POWER].max())] if len(ppo_valid) else []
   if grid is not None:
     figures.scatter_power_velocity(ax, grid, **figures.GRID_STYLE)
-    envelope = figures.lower_envelope(grid, bins)
+    envelope = lower_envelope(grid, bins)
     figures.plot_envelope(ax, envelope)
     shown = envelope if v_max is None else envelope[
-        envelope[figures.VELOCITY] <= v_max]
+        envelope[VELOCITY] <= v_max]
     if len(shown):
-      tops.append(float(shown[figures.POWER].max()))
+      tops.append(float(shown[POWER].max()))
   if bayesopt is not None:
     # As in Figure 4: every BO evaluation faintly, each study's best large.
-    from snake_suite.agents import bayesopt as bo  # pylint: disable=g-import-not-at-top
+    from snake_suite.agents.bayesopt import best_per_study
     figures.scatter_power_velocity(ax, bayesopt, **figures.BAYESOPT_ALL_STYLE)
-    figures.scatter_power_velocity(ax, bo.best_per_study(bayesopt),
+    figures.scatter_power_velocity(ax, best_per_study(bayesopt),
                                    **figures.BAYESOPT_STYLE)
   figures.scatter_power_velocity(ax, ppo_rows, **figures.PPO_STYLE)
   ax.set_ylim(0.0, 3.0 * max(tops) if tops else None)
@@ -65,9 +72,9 @@ def figure3(ppo_rows: pd.DataFrame, grid: pd.DataFrame | None = None,
 def most_efficient_at(table: pd.DataFrame, velocity: float,
                       tolerance: float = SPEED_TOLERANCE) -> pd.Series | None:
   """The least-power valid row within `tolerance` of `velocity` (or None)."""
-  rows = figures.valid_rows(table)
-  rows = rows[(rows[figures.VELOCITY] - velocity).abs() <= tolerance]
-  return None if not len(rows) else rows.loc[rows[figures.POWER].idxmin()]
+  rows = valid_rows(table)
+  rows = rows[(rows[VELOCITY] - velocity).abs() <= tolerance]
+  return None if not len(rows) else rows.loc[rows[POWER].idxmin()]
 
 
 def profile(row: pd.Series) -> np.ndarray:
@@ -88,8 +95,8 @@ def figure5(ppo_row: pd.Series, gait_row: pd.Series | None) -> Figure:
                       profile(gait_row), figures.GRID_STYLE['color']))
   width = 0.8 / len(series)
   for i, (name, row, values, color) in enumerate(series):
-    label = (f'{name}: v = {row[figures.VELOCITY]:.3f} m/s, '
-             f'P = {row[figures.POWER]:.2f} W')
+    label = (f'{name}: v = {row[VELOCITY]:.3f} m/s, '
+             f'P = {row[POWER]:.2f} W')
     ax.bar(joints + (i - (len(series) - 1) / 2) * width, values, width,
            label=label, color=color, edgecolor='black', linewidth=0.3)
   ax.set_xticks(joints)

@@ -1,7 +1,8 @@
-"""`snake-suite evaluate POLICY --out DIR`: the paper's section 6 for PPO.
+"""The paper's section 6 for any controller (`snake-suite evaluate`).
 
-POLICY is a checkpoint or exported policy file, or `pretrained` (the
-shipped policy). Each target velocity 0.025, 0.030, ..., 0.25 m/s runs the
+The controller is any `policy(timestep)`; the command resolves a spec
+(`agents.controllers`): `ppo:pretrained` (the shipped policy), a PPO
+file, `gait:...` or `module:attribute`. Each target velocity 0.025, 0.030, ..., 0.25 m/s runs the
 shared protocol (`evaluation.evaluate`: 1000 steps, the first 200
 discarded). DIR receives:
 
@@ -21,9 +22,7 @@ alone and the envelope columns are NaN.
 from __future__ import annotations
 
 import concurrent.futures
-import json
 import multiprocessing
-import pathlib
 from typing import Sequence
 
 import numpy as np
@@ -31,8 +30,7 @@ import pandas as pd
 import tqdm
 
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import figures
-from snake_suite.reporting import ppo_figures
+from snake_suite.protocol.envelope import envelope_power_at
 
 # The paper's evaluation speeds: 0.025 to 0.25 m/s in steps of 0.005 (the
 # paper calls them 45; the closed range holds 46, all evaluated here).
@@ -42,36 +40,28 @@ REPORT_VELOCITY = 0.15  # m/s, the paper's savings example.
 DEFAULT_WORKERS = 2  # evaluation processes: the reference machine's cores.
 
 
-def load(policy: str):
-  """The policy named on the command line (path or 'pretrained')."""
-  from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
-  return ppo.load_pretrained() if policy == 'pretrained' else (
-      ppo.load_policy(policy))
-
-
 def baseline_tables(grid: str | None = None, bayesopt: str | None = None
                     ) -> tuple[pd.DataFrame | None, pd.DataFrame | None]:
   """Grid and BO tables: from the paths given, else the shipped ones.
 
   A shipped table that is missing gives None; a path given must exist.
   """
-  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
-  tables = []
+  from snake_suite.protocol import tables
+  found = []
   for name, path in (('grid', grid), ('bayesopt', bayesopt)):
-    if path is not None:
-      tables.append(evaluation.read_table(path))
-      continue
     try:
-      tables.append(tables.load_baseline_table(name))
+      found.append(tables.table_or_shipped(path, name))
     except FileNotFoundError:
-      tables.append(None)
-  return tuple(tables)
+      if path is not None:
+        raise
+      found.append(None)
+  return tuple(found)
 
 
 def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
                   name: str) -> dict:
   """One target's row; a module-level function so that workers can run it."""
-  import torch  # pylint: disable=g-import-not-at-top
+  import torch
   torch.set_num_threads(1)  # the same arithmetic in every process.
   result = evaluation.evaluate(policy, target_velocity=float(target),
                                steps=steps, skip=skip, seed=seed)
@@ -114,7 +104,7 @@ def evaluate_policy(policy, name: str,
   table['velocity_error_mps'] = (table['velocity_mps']
                                  - table['target_velocity_mps']).abs()
   if envelope is not None and len(envelope):
-    table['envelope_power_w'] = figures.envelope_power_at(
+    table['envelope_power_w'] = envelope_power_at(
         table['velocity_mps'].to_numpy(), envelope)
   else:
     table['envelope_power_w'] = np.nan
@@ -142,59 +132,3 @@ def summarise(table: pd.DataFrame) -> dict:
       'p_over_floor_max': number(table['p_over_floor'].max()),
       'diverged': int(table['diverged'].sum()),
   }
-
-
-def _evaluate_command(args) -> int:
-  out = pathlib.Path(args.out)
-  out.mkdir(parents=True, exist_ok=True)
-  policy = load(args.policy)
-  grid, bayesopt = baseline_tables(args.grid, args.bayesopt)
-  known = [t for t in (grid, bayesopt) if t is not None]
-  envelope = (figures.lower_envelope(pd.concat(known, ignore_index=True))
-              if known else None)
-  targets = args.targets or TARGET_VELOCITIES
-  table = evaluate_policy(policy, f'ppo:{args.policy}', targets, envelope,
-                          args.seed)
-  evaluation.write_table(table, out / RESULTS_CSV)
-  figures.save_figure(ppo_figures.figure3(table, grid, bayesopt),
-                      str(out / 'figure3'))
-  ppo_row = table.loc[(table['target_velocity_mps']
-                       - ppo_figures.FIGURE5_VELOCITY).abs().idxmin()]
-  gait_row = None
-  if known:
-    gait_row = ppo_figures.most_efficient_at(
-        pd.concat(known, ignore_index=True), ppo_row['velocity_mps'])
-  figures.save_figure(ppo_figures.figure5(ppo_row, gait_row),
-                      str(out / 'figure5'))
-  summary = summarise(table)
-  summary['baselines'] = [n for n, t in (('grid', grid),
-                                         ('bayesopt', bayesopt)) if t is not None]
-  (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-  columns = ['target_velocity_mps', 'velocity_mps', 'velocity_error_mps',
-             'power_w', 'envelope_power_w', 'power_over_envelope',
-             'p_over_floor']
-  print(table[columns].to_string(index=False, float_format='%.4f'))
-  print(json.dumps(summary, indent=2))
-  return 0
-
-
-def _float_list(text: str) -> list[float]:
-  return [float(v) for v in text.split(',')]
-
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'evaluate', help='evaluate a PPO policy at the paper\'s 0.025-0.25 m/s '
-                       'targets; Figures 3 and 5',
-      description=__doc__.split('\n\n')[0])
-  parser.add_argument('policy', help="checkpoint / policy file, or "
-                                     "'pretrained'")
-  parser.add_argument('--out', required=True, help='result folder')
-  parser.add_argument('--targets', type=_float_list, default=None,
-                      help='comma-separated target velocities (default: '
-                           'the paper\'s 0.025:0.005:0.25)')
-  parser.add_argument('--grid', help='grid-search table (default: shipped)')
-  parser.add_argument('--bayesopt', help='BO table (default: shipped)')
-  parser.add_argument('--seed', type=int, default=0,
-                      help='environment seed of the protocol')
-  parser.set_defaults(func=_evaluate_command)

@@ -30,6 +30,7 @@ Timelines: `step` (control steps; 0 is the state after reset) and `sim_time`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -46,6 +47,15 @@ import rerun.blueprint as rrb
 
 from snake_suite.protocol import evaluation
 from snake_suite.tasks.snake import snake_reward
+from snake_suite.utils import fileio
+
+__all__ = ['APP_ID', 'COMPARE_OFFSET', 'FLOOR_SPACING', 'FLOOR_MARGIN',
+    'MAX_PATH_POINTS', 'HEAD_MARKER_RADIUS', 'PATH_RADIUS', 'PALETTE',
+    'WHEEL_COLOR', 'HEAD_COLOR', 'FLOOR_COLOR', 'SnakeGeometry', 'Episode',
+    'EpisodeCapture', 'episode_from_states', 'record_episode',
+    'RecordingEnvironment', 'log_episode', 'metadata_markdown',
+    'parse_metadata', 'blueprint', 'save_rrd', 'log_episodes',
+    'viewer_executable', 'RrdContents', 'read_rrd', 'benchmark']
 
 APP_ID = 'snake_suite'
 COMPARE_OFFSET = (0.0, 2.0, 0.0)  # m between two snakes of one recording.
@@ -265,7 +275,7 @@ def episode_from_states(env, qpos: np.ndarray, velocity: np.ndarray,
     target_velocity: v_t, a scalar or (T,); the task's if None.
     metadata: As for `record_episode`.
   """
-  import mujoco  # pylint: disable=g-import-not-at-top
+  import mujoco
   physics, snake = env.physics, env.task.snake
   model = physics.model.ptr
   data = mujoco.MjData(model)
@@ -288,8 +298,9 @@ def episode_from_states(env, qpos: np.ndarray, velocity: np.ndarray,
       env.task.target_velocity if target_velocity is None else
       target_velocity, dtype=np.float64), (steps,))
   velocity = np.asarray(velocity, dtype=np.float64)
+  reward_power = env.task.reward_power(joint_power.sum(-1))
   reward = np.array([snake_reward(t, v, p)
-                     for t, v, p in zip(target, velocity, p_hat)])
+                     for t, v, p in zip(target, velocity, reward_power)])
   return Episode(
       geometry=SnakeGeometry.from_snake(snake), body_pos=np.stack(xpos),
       body_quat=np.stack(xquat), head_pos=np.stack(head_pos),
@@ -398,7 +409,7 @@ def _growing_path(points: np.ndarray):
   MAX_PATH_POINTS + 1 points a strip: per-strip conversion by Rerun would
   cost ~30 ms for a 1000-step episode.
   """
-  import pyarrow as pa  # pylint: disable=g-import-not-at-top
+  import pyarrow as pa
   n = len(points)
   stride = max(1, math.ceil(n / MAX_PATH_POINTS))
   k = np.arange(n)
@@ -408,7 +419,6 @@ def _growing_path(points: np.ndarray):
   row = np.repeat(k, lengths)
   position = np.arange(offsets[-1]) - offsets[row]
   index = np.where(position < earlier[row], position * stride, row)
-  # pylint: disable-next=protected-access
   arrow_type = rr.components.LineStrip3DBatch._ARROW_DATATYPE
   values = pa.FixedSizeListArray.from_arrays(
       pa.array(np.asarray(points, dtype=np.float32)[index].ravel()),
@@ -603,18 +613,40 @@ def save_rrd(path: str | pathlib.Path,
     raise ValueError(f'{len(offsets)} offsets for {len(names)} episodes.')
   if path is None and not spawn:
     raise ValueError('save_rrd needs a path or spawn=True.')
+  with contextlib.ExitStack() as stack:
+    sinks = []
+    if path is not None:
+      path = pathlib.Path(path)
+      # Rerun writes the file as it goes: a temporary name, renamed once
+      # every episode is flushed, so a killed save leaves no torn .rrd.
+      sinks.append(rr.FileSink(str(stack.enter_context(
+          fileio.atomic_path(path)))))
+    _stream(episodes, names, offsets, sinks, spawn, recording_id)
+  return path
+
+
+def _stream(episodes: Mapping[str, Episode], names: list[str], offsets,
+            sinks: list, spawn: bool, recording_id: str | None) -> None:
+  """Logs the episodes to the sinks (and a spawned viewer), flushed."""
   rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-  plan = blueprint(names)
-  sinks = []
-  if path is not None:
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sinks.append(rr.FileSink(str(path)))
   if spawn:
     rr.spawn(connect=False, executable_path=viewer_executable(),
              recording=rec)
     sinks.append(rr.GrpcSink())
-  rec.set_sinks(*sinks, default_blueprint=plan)
+  rec.set_sinks(*sinks, default_blueprint=blueprint(names))
+  log_episodes(rec, episodes, offsets)
+  rec.disconnect()
+
+
+def log_episodes(rec: rr.RecordingStream, episodes: Mapping[str, Episode],
+                 offsets: Sequence[Sequence[float]] | None = None) -> None:
+  """Logs episodes side by side to a stream whose sinks are set; flushes.
+
+  For streams set up elsewhere, e.g. by `rr.script_setup`.
+  """
+  if offsets is None:
+    offsets = [tuple(i * x for x in COMPARE_OFFSET)
+               for i in range(len(episodes))]
   rr.log('world', rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True,
          recording=rec)
   _log_floor(rec, list(episodes.values()), offsets)
@@ -622,8 +654,6 @@ def save_rrd(path: str | pathlib.Path,
     log_episode(episode, name, recording=rec, offset=offsets[i],
                 color=PALETTE[i % len(PALETTE)])
   rec.flush(timeout_sec=60.0)
-  rec.disconnect()
-  return path
 
 
 def viewer_executable() -> str | None:
@@ -675,8 +705,8 @@ def read_rrd(path: str | pathlib.Path) -> RrdContents:
   Raises:
     FileNotFoundError: No such file.
   """
-  import pyarrow as pa  # pylint: disable=g-import-not-at-top
-  from rerun.chunk import RrdReader  # pylint: disable=g-import-not-at-top
+  import pyarrow as pa
+  from rerun.chunk import RrdReader
   path = pathlib.Path(path)
   if not path.is_file():
     raise FileNotFoundError(f'No .rrd file at {path}.')
@@ -760,8 +790,9 @@ def benchmark(steps: int = 1000, repeats: int = 3, target_velocity: float =
     busy machine); with `per_step_log`, also 'per_step_log' (the same poses
     and a dozen series sent with one `rr.log` call per entity and step).
   """
-  import tempfile  # pylint: disable=g-import-not-at-top
-  from snake_suite import suite  # pylint: disable=g-import-not-at-top
+  import tempfile
+
+  from snake_suite import suite
   env = suite.load('snake', 'track_velocity', task_kwargs=dict(
       target_velocity=target_velocity, random=seed, episode_steps=steps))
   times = {k: [] for k in ('plain', 'capture', 'save', 'per_step_log')}

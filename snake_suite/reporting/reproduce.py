@@ -23,7 +23,6 @@ from the fresh artefacts.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import json
@@ -37,7 +36,9 @@ import pandas as pd
 import tqdm
 
 from snake_suite.protocol import evaluation
+from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
 from snake_suite.reporting import figures
+from snake_suite.utils import locks
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
 HEADLINE_VELOCITY = 0.15  # m/s
@@ -89,18 +90,21 @@ class Artefacts:
 
 # --- Inputs ------------------------------------------------------------------
 
-def shipped_artefacts() -> Artefacts:
-  """The package's trained policy and baseline tables.
+def shipped_artefacts(controller: str = 'ppo:pretrained') -> Artefacts:
+  """The package's baseline tables and a controller (the shipped policy).
+
+  Args:
+    controller: A controller spec (`agents.controllers.resolve`).
 
   Raises:
     ValueError: The shipped tables or policy were made on another robot
       than the default one (their model fingerprints differ).
   """
-  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
-  from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import controllers
+  from snake_suite.protocol import tables
   check_shipped_model()
   return Artefacts(
-      policy=ppo.load_pretrained(), policy_name='ppo:pretrained',
+      policy=controllers.resolve(controller).make(), policy_name=controller,
       grid=tables.load_baseline_table('grid'),
       bayesopt=tables.load_baseline_table('bayesopt'),
       provenance={'source': 'shipped', **tables.baseline_metadata()})
@@ -112,8 +116,8 @@ def check_shipped_model() -> str:
   Raises:
     ValueError: Naming the artefact that belongs to another robot.
   """
-  from snake_suite.protocol import tables  # pylint: disable=g-import-not-at-top
-  from snake_suite.agents import ppo  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import ppo
+  from snake_suite.protocol import tables
   current = evaluation.model_fingerprint(evaluation.make_environment())
   meta = tables.baseline_metadata()
   found = {'grid table': meta['grid']['settings'].get('model_sha256'),
@@ -131,28 +135,29 @@ def check_shipped_model() -> str:
 def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
                       progress: bool = True) -> Artefacts:
   """Runs grid search, BO and PPO training into `work` (each resumable)."""
-  from snake_suite.agents import bayesopt, gait, ppo, search  # pylint: disable=g-import-not-at-top
-  protocol = dict(steps=budget.steps, skip=budget.skip, seed=seed)
-  stages = tqdm.tqdm(total=3, desc='reproduce --full', unit='stage',
-                     disable=not progress, position=0)
-  stages.set_postfix_str('grid search')
-  grid = search.grid_search(
-      str(work / 'grid'), values=budget.grid_values or gait.TABLE1_VALUES,
-      progress=progress, **protocol)
-  stages.update()
-  stages.set_postfix_str('Bayesian optimisation')
-  bo = bayesopt.bayesopt(
-      str(work / 'bayesopt'),
-      bands=budget.bo_bands or bayesopt.ALL_BANDS,
-      n_startup=budget.bo_startup, n_guided=budget.bo_guided,
-      progress=progress, **protocol)
-  stages.update()
-  stages.set_postfix_str('PPO training')
-  config = ppo.PPOConfig(total_timesteps=budget.ppo_timesteps,
-                         **budget.ppo_overrides)
-  ppo.train.run(config, work / 'ppo', progress=progress)
-  stages.update()
-  stages.close()
+  from snake_suite.agents import bayesopt, gait, ppo, search
+  with locks.folder_lock(work):  # one --full run per work folder.
+    protocol = dict(steps=budget.steps, skip=budget.skip, seed=seed)
+    stages = tqdm.tqdm(total=3, desc='reproduce --full', unit='stage',
+                       disable=not progress, position=0)
+    stages.set_postfix_str('grid search')
+    grid = search.grid_search(
+        str(work / 'grid'), values=budget.grid_values or gait.TABLE1_VALUES,
+        progress=progress, **protocol)
+    stages.update()
+    stages.set_postfix_str('Bayesian optimisation')
+    bo = bayesopt.bayesopt(
+        str(work / 'bayesopt'),
+        bands=budget.bo_bands or bayesopt.ALL_BANDS,
+        n_startup=budget.bo_startup, n_guided=budget.bo_guided,
+        progress=progress, **protocol)
+    stages.update()
+    stages.set_postfix_str('PPO training')
+    config = ppo.PPOConfig(total_timesteps=budget.ppo_timesteps,
+                           **budget.ppo_overrides)
+    ppo.train.run(config, work / 'ppo', progress=progress)
+    stages.update()
+    stages.close()
   return Artefacts(
       policy=ppo.load_policy(work / 'ppo' / ppo.train.CHECKPOINT),
       policy_name=f'ppo:{work / "ppo"}', grid=grid, bayesopt=bo,
@@ -164,7 +169,7 @@ def estimate_seconds(budget: Budget, env_steps_per_s: float,
                      rollout_steps_per_s: float, ppo_steps_per_s: float
                      ) -> dict[str, float]:
   """Seconds per stage from measured throughputs, before anything runs."""
-  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import gait
   values = budget.grid_values or gait.TABLE1_VALUES
   n_grid = int(np.prod([len(v) for v in values.values()]))
   n_bo = len(budget.bo_bands or range(gait.N_OMEGA_BANDS)) * (
@@ -181,7 +186,7 @@ def estimate_seconds(budget: Budget, env_steps_per_s: float,
 # --- The report --------------------------------------------------------------
 
 def _targets(budget: Budget) -> tuple[float, ...]:
-  from snake_suite.reporting import ppo_report  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import ppo_report
   return tuple(budget.targets or ppo_report.TARGET_VELOCITIES)
 
 
@@ -195,10 +200,12 @@ def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
     change of velocity or power against the tables (0 when the tables came
     from this model and protocol).
   """
-  from snake_suite.agents import gait_engine  # pylint: disable=g-import-not-at-top
-  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import (
+    gait,
+    gait_engine,
+  )
   tables = [t for t in (grid, bayesopt) if t is not None]
-  shipped = figures.lower_envelope(pd.concat(tables, ignore_index=True))
+  shipped = lower_envelope(pd.concat(tables, ignore_index=True))
   params = shipped[[gait.PARAMETER_COLUMNS[p] for p in gait.PARAMETERS]]
   with gait_engine.BatchedEngine(steps=budget.steps, skip=budget.skip,
                              seed=seed) as engine:
@@ -209,7 +216,7 @@ def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
     new = fresh[column].to_numpy(dtype=float)
     drift = max(drift, float(np.nanmax(np.abs(new - old) /
                                        np.maximum(np.abs(old), 1e-12))))
-  return figures.lower_envelope(fresh, bins=_edges(shipped)), drift
+  return lower_envelope(fresh, bins=_edges(shipped)), drift
 
 
 def _edges(envelope: pd.DataFrame) -> np.ndarray:
@@ -227,7 +234,7 @@ def comparison_table(ppo_rows: pd.DataFrame, envelope: pd.DataFrame
       'ppo_velocity_error_mps': (ppo_rows['velocity_mps'] -
                                  ppo_rows['target_velocity_mps']).abs(),
       'ppo_power_w': ppo_rows['power_w'],
-      'gait_power_w': figures.envelope_power_at(
+      'gait_power_w': envelope_power_at(
           ppo_rows['velocity_mps'].to_numpy(dtype=float), envelope),
       'ppo_p_over_floor': ppo_rows['p_over_floor'],
   })
@@ -263,18 +270,19 @@ def headline(comparison: pd.DataFrame) -> dict:
 def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
                 path: pathlib.Path, seed: int = 0) -> list[str]:
   """Records PPO and the best gait at 0.05 and 0.25 m/s into one .rrd."""
-  from snake_suite.reporting import recording, replay  # pylint: disable=g-import-not-at-top
-  from snake_suite.agents import gait  # pylint: disable=g-import-not-at-top
+  from snake_suite.agents import controllers, gait
+  from snake_suite.reporting import recording, replay
   episodes = {}
   for v in RECORD_VELOCITIES:
     gait_row = envelope.loc[(envelope['velocity_mps'] - v).abs().idxmin()]
     params = {p: float(gait_row[gait.PARAMETER_COLUMNS[p]])
               for p in gait.PARAMETERS}
-    ppo_controller = replay.Controller(
-        name='ppo', make=lambda: artefacts.policy,
+    learned = controllers.Controller(
+        name='ppo', spec=artefacts.policy_name, make=lambda: artefacts.policy,
         metadata={'controller': artefacts.policy_name})
-    for name, controller in ((f'ppo_{v:g}', ppo_controller),
-                             (f'gait_{v:g}', replay.gait_controller(params))):
+    for name, controller in ((f'ppo_{v:g}', learned),
+                             (f'gait_{v:g}',
+                              controllers.gait_controller(params))):
       _, episodes[name] = replay.record(controller, v, seed,
                                         budget.record_steps)
   recording.save_rrd(path, episodes)
@@ -302,10 +310,10 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                  seed: int = 0, record: bool = True,
                  progress: bool = True) -> dict:
   """Evaluates, draws and writes the report folder; returns the headline."""
-  from snake_suite.reporting import ppo_figures  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import ppo_figures
   out.mkdir(parents=True, exist_ok=True)
   started = time.perf_counter()
-  from snake_suite.reporting import ppo_report  # pylint: disable=g-import-not-at-top
+  from snake_suite.reporting import ppo_report
   ppo_rows = ppo_report.evaluate_policy(
       artefacts.policy, artefacts.policy_name, _targets(budget), seed=seed,
       steps=budget.steps, skip=budget.skip, progress=progress)
@@ -330,17 +338,17 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                       str(out / 'figure5'))
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
                           seed) if record else [])
-  from snake_suite.reporting import claims as claims_lib  # pylint: disable=g-import-not-at-top
-  gait_types = {v: claims_lib.gait_type(artefacts.policy, v, budget.steps,
+  from snake_suite.reporting import claims
+  gait_types = {v: claims.gait_type(artefacts.policy, v, budget.steps,
                                         budget.skip, seed)
-                for v in claims_lib.GAIT_TYPE_VELOCITIES}
-  claims, claim_numbers = claims_lib.measure(
+                for v in claims.GAIT_TYPE_VELOCITIES}
+  measured, claim_numbers = claims.measure(
       comparison, ppo_rows, envelope, artefacts.grid, artefacts.bayesopt,
       gait_types, gait_row)
 
   summary = headline(comparison)
   summary.update(
-      claims=[dataclasses.asdict(c) for c in claims],
+      claims=[dataclasses.asdict(c) for c in measured],
       claim_numbers=claim_numbers,
       envelope_drift=drift, recorded=recorded,
       wall_time_s=time.perf_counter() - started,
@@ -351,18 +359,18 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
       provenance=artefacts.provenance)
   (out / 'summary.json').write_text(json.dumps(_jsonable(summary), indent=2)
                                     + '\n')
-  (out / 'report.md').write_text(_markdown(summary, comparison, claims))
+  (out / 'report.md').write_text(_markdown(summary, comparison, measured))
   return summary
 
 
 def _cpu_count() -> int:
-  import os  # pylint: disable=g-import-not-at-top
+  import os
   return len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') \
       else os.cpu_count() or 1
 
 
-def _markdown(summary: dict, comparison: pd.DataFrame, claims) -> str:
-  from snake_suite.reporting import claims as claims_lib  # pylint: disable=g-import-not-at-top
+def _markdown(summary: dict, comparison: pd.DataFrame, measured) -> str:
+  from snake_suite.reporting import claims
   low, high = summary['paper_saving_pct']
   return f"""# snake_suite: reproduction of Bing et al. (IJCAI 2019)
 
@@ -385,7 +393,7 @@ compared targets; its largest tracking error is
 
 ## The paper's claims
 
-{claims_lib.format_table(claims)}
+{claims.format_table(measured)}
 
 ## Figure 3: power against velocity
 
@@ -422,55 +430,3 @@ def _jsonable(value):
 
 
 # --- CLI ---------------------------------------------------------------------
-
-def add_subparser(subparsers) -> None:
-  parser = subparsers.add_parser(
-      'reproduce', help="Reproduce the paper's comparison and figures "
-      '(default: shipped policy and baselines, a few minutes).')
-  parser.add_argument('--out', default=DEFAULT_OUT,
-                      help=f'report folder (default ./{DEFAULT_OUT}/)')
-  parser.add_argument('--full', action='store_true',
-                      help='recompute grid search, BO and PPO training first')
-  parser.add_argument('--budget', choices=sorted(BUDGETS), default='paper',
-                      help="'small' runs every stage with tiny budgets")
-  parser.add_argument('--work', default=None,
-                      help='folder of the --full stages (default OUT/work)')
-  parser.add_argument('--seed', type=int, default=0)
-  parser.add_argument('--no-record', action='store_true',
-                      help='skip the Rerun recording')
-  parser.add_argument('--quiet', action='store_true', help='no progress bars')
-  parser.set_defaults(func=_main)
-
-
-def _main(args: argparse.Namespace) -> int:
-  budget = BUDGETS[args.budget]
-  out = pathlib.Path(args.out)
-  progress = not args.quiet
-  if args.full:
-    work = pathlib.Path(args.work) if args.work else out / 'work'
-    print(_estimate_text(budget))
-    artefacts = compute_artefacts(work, budget, args.seed, progress)
-  else:
-    artefacts = shipped_artefacts()
-  summary = write_report(out, artefacts, budget, args.seed,
-                         not args.no_record, progress)
-  comparison = pd.read_csv(out / COMPARISON_CSV)
-  print(format_comparison(comparison))
-  low, high = summary['paper_saving_pct']
-  print(f"\nSaving at {summary['target_velocity_mps']:.3f} m/s: "
-        f"{summary['saving_pct']:.0f} % (paper: {low:.0f}-{high:.0f} %). "
-        f'Report: {out / "report.md"}')
-  return 0
-
-
-def _estimate_text(budget: Budget) -> str:
-  """Measures throughputs briefly and extrapolates every stage."""
-  from snake_suite.benchmarks import env_speed  # pylint: disable=g-import-not-at-top
-  env_rate = env_speed.bench_env(steps=100, rounds=1).env_steps_per_s
-  # Two rollout threads run about 2x one environment's raw physics; PPO
-  # collects with the environment plus policy work (README, "Speed").
-  estimate = estimate_seconds(budget, env_rate, 2.0 * env_rate,
-                              0.5 * env_rate)
-  parts = ', '.join(f'{k} ~{v / 60:.1f} min' for k, v in estimate.items())
-  return (f'Estimated time: {sum(estimate.values()) / 60:.0f} min ({parts}); '
-          'every stage resumes where it stopped.')

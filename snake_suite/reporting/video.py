@@ -12,6 +12,7 @@ raise `RenderingUnavailableError` saying what to install.
 from __future__ import annotations
 
 import functools
+import importlib.util
 import os
 import pathlib
 import subprocess
@@ -72,11 +73,11 @@ def rendering_problem() -> str | None:
 
 def video_writer_problem() -> str | None:
   """None where mp4 files can be written, else what to install."""
-  try:
-    import imageio  # pylint: disable=g-import-not-at-top,unused-import
-    import imageio_ffmpeg  # pylint: disable=g-import-not-at-top,unused-import
-  except ImportError as e:
-    return (f"Writing mp4 needs imageio and imageio-ffmpeg ({e}): "
+  missing = [name for name in ('imageio', 'imageio_ffmpeg')
+             if importlib.util.find_spec(name) is None]
+  if missing:
+    return (f"Writing mp4 needs imageio and imageio-ffmpeg ({', '.join(missing)} "
+            "missing): "
             "'pip install imageio imageio-ffmpeg'.")
   return None
 
@@ -88,7 +89,7 @@ def _require(problem: str | None) -> None:
 
 def tracking_camera(physics, snake):
   """A free camera that follows the snake's centre of mass from above."""
-  import mujoco  # pylint: disable=g-import-not-at-top
+  import mujoco
   camera = mujoco.MjvCamera()
   camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
   camera.trackbodyid = int(physics.bind(snake.root_body).element_id)
@@ -128,7 +129,7 @@ def iter_frames(env, episode: recording.Episode,
 
 
 def _frames(env, qpos, steps, width, height) -> Iterator[np.ndarray]:
-  import mujoco  # pylint: disable=g-import-not-at-top
+  import mujoco
   model = env.physics.model.ptr
   if (width > model.vis.global_.offwidth or
       height > model.vis.global_.offheight):
@@ -165,7 +166,7 @@ def write_video(path: str | pathlib.Path, frames: Iterable[np.ndarray],
     RenderingUnavailableError: imageio or imageio-ffmpeg is missing.
   """
   _require(video_writer_problem())
-  import imageio.v2 as imageio  # pylint: disable=g-import-not-at-top
+  import imageio.v2 as imageio
   path = pathlib.Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   count = 0
@@ -202,9 +203,9 @@ def save_montage(path: str | pathlib.Path,
     rows: (label, frames (n, H, W, 3), frame times in s) per row.
     title: Figure title.
   """
-  import matplotlib  # pylint: disable=g-import-not-at-top
+  import matplotlib
   matplotlib.use('Agg')
-  import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+  import matplotlib.pyplot as plt
   n_cols = max(len(frames) for _, frames, _ in rows)
   height, width = rows[0][1].shape[1:3]
   fig, axes = plt.subplots(

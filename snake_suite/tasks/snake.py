@@ -24,20 +24,29 @@ closed-loop gait steers with; it is not part of the paper's 26 values.
 from __future__ import annotations
 
 import collections
+import inspect
 from typing import Sequence
 
 import dm_env
 import mujoco
 import numpy as np
+from absl import logging
 from dm_control import composer
 from dm_control.composer.observation import observable
 from dm_control.rl import control
 from dm_control.utils import containers
 
-from snake_suite.physics import energy
-from snake_suite.physics import kinematics
-from snake_suite.models.arena import Floor
 from snake_suite.models import robot
+from snake_suite.models.arena import Floor
+from snake_suite.physics import energy, kinematics
+
+__all__ = ['SUITE', 'INSTABILITY_WARNINGS', 'CONTROL_TIMESTEP',
+    'EPISODE_STEPS', 'ACTION_LIMIT', 'TRAINING_SCHEDULE', 'A1', 'A2', 'B1',
+    'OBSERVATION_KEYS', 'flatten_observation', 'velocity_reward',
+    'power_reward', 'snake_reward', 'TrackVelocity', 'step_substeps',
+    'substep_mean_power', 'SnakeEnvironment', 'SimulationDivergedError',
+    'SNAKE_KWARGS', 'task_kwargs_of', 'check_task_kwargs', 'make_environment',
+    'track_velocity', 'track_velocity_torque']
 
 SUITE = containers.TaggedTasks()
 
@@ -107,7 +116,8 @@ class TrackVelocity(composer.Task):
                episode_steps: int = EPISODE_STEPS,
                physics_timestep: float | None = None,
                control_timestep: float = CONTROL_TIMESTEP,
-               phi_dot_max: float | None = None):
+               phi_dot_max: float | None = None,
+               power_scale_w: float | None = None):
     """Builds the task.
 
     Args:
@@ -125,6 +135,12 @@ class TrackVelocity(composer.Task):
       control_timestep: Duration of one agent step in s.
       phi_dot_max: Joint speed normalising P_hat, rad/s; None takes the
         snake config's (25 rad/s, the authors' normaliser).
+      power_scale_w: A training option, not the paper's reward: the power
+        term of the reward uses P / power_scale_w (capped at 1) instead of
+        P_hat. On the authors' robot P_hat = P / 4000 W, so r_P moves by
+        under 1 % over the gaits' 5-100 W and barely shapes a policy; a
+        scale near the gaits' power makes it act. None (default) is the
+        paper's reward. Reported P_hat and every metric are unchanged.
 
     Raises:
       ValueError: For any invalid argument, naming it.
@@ -163,6 +179,13 @@ class TrackVelocity(composer.Task):
     self._schedule_mode = schedule_mode
     self._episode_steps = int(episode_steps)
     self._phi_dot_max = float(phi_dot_max)
+    if power_scale_w is not None and not (
+        isinstance(power_scale_w, (int, float, np.number))
+        and np.isfinite(power_scale_w) and power_scale_w > 0):
+      raise ValueError(f'power_scale_w must be None or > 0, got '
+                       f'{power_scale_w!r}.')
+    self._power_scale_w = (None if power_scale_w is None
+                           else float(power_scale_w))
     self._episode = 0
     self._target = float(target_velocity if target_velocity is not None
                          else schedule[0])
@@ -217,6 +240,11 @@ class TrackVelocity(composer.Task):
     return self._episode_steps
 
   @property
+  def step_count(self) -> int:
+    """Control steps taken this episode (0 in the first `before_step`)."""
+    return self._step
+
+  @property
   def phi_dot_max(self) -> float:
     return self._phi_dot_max
 
@@ -250,6 +278,19 @@ class TrackVelocity(composer.Task):
     """P_hat of the last step."""
     return float(self._joint_power.sum()) * self._p_hat_per_watt
 
+  @property
+  def power_scale_w(self) -> float | None:
+    """The reward's power scale (None: the paper's P_hat)."""
+    return self._power_scale_w
+
+  def reward_power(self, power_w):
+    """What the reward's power term reads for total power P (W): P_hat,
+    or P / power_scale_w capped at 1 under that training option."""
+    power_w = np.asarray(power_w, dtype=np.float64)
+    if self._power_scale_w is None:
+      return power_w * self._p_hat_per_watt
+    return np.minimum(power_w / self._power_scale_w, 1.0)
+
   def action_spec(self, physics):
     del physics
     names = [a.name for a in self._snake.actuators]
@@ -261,6 +302,8 @@ class TrackVelocity(composer.Task):
 
   def _reset_step_state(self) -> None:
     self._step = 0
+    self._step_start_time = 0.0
+    self._substeps_done = 0
     self._velocity = 0.0
     self._head_progress = 0.0
     self._joint_power = np.zeros(self._n_joints)
@@ -292,7 +335,9 @@ class TrackVelocity(composer.Task):
     self._centre_id = int(physics.bind(snake.head_centre_site).element_id)
     self._camera_id = int(physics.bind(snake.camera_site).element_id)
     self._root_id = int(physics.bind(snake.root_body).element_id)
-    self._dof_power = np.zeros((0, physics.model.nv))  # (substeps, nv)
+    # Signed power of each substep, (substeps, nv).
+    self._dof_power = np.zeros((self.physics_steps_per_control_step,
+                                physics.model.nv))
 
   def _place_target(self, data) -> None:
     """The authors' target point, 2 m ahead of the head root on x."""
@@ -319,38 +364,96 @@ class TrackVelocity(composer.Task):
     self._heading = kinematics.heading(site_xpos[self._head_id],
                                        site_xpos[self._tail_id])
     self._place_target(data)
+    self._step_start_time = data.time
+    self._substeps_done = 0
     self._snake.apply_action(
         physics, self._snake.config.action_to_ctrl(action), None)
+
+  def after_substep(self, physics, random_state):
+    """Takes one substep's joint power, for composer's own substep loop.
+
+    `SnakeEnvironment` normally steps through `run_substeps`, which does the
+    same for all substeps of a step at once; this hook is what composer's
+    stock `step` (taken when some other substep hook must run) calls, so
+    that both ways give the same power.
+    """
+    del random_state
+    data = physics.data
+    if self._substeps_done == len(self._dof_power):  # n_sub_steps override.
+      self._dof_power = np.concatenate(
+          [self._dof_power, np.zeros_like(self._dof_power[:1])])
+    np.multiply(data.qfrc_actuator, data.qvel,
+                out=self._dof_power[self._substeps_done])
+    self._substeps_done += 1
 
   def run_substeps(self, physics, n_substeps: int) -> None:
     """Advances the physics by one control step, integrating joint power.
 
     This is the hot loop of every environment step, so it runs in plain
-    MuJoCo calls rather than through composer's per-substep hooks (this
-    task and its entities have none). It keeps dm_control's stepping order
-    (mj_step2 then mj_step1, so positions are current after the step);
-    after each substep's integration |qfrc_actuator * qvel| is taken over
-    all dofs (only the actuated joints carry actuator force).
+    MuJoCo calls rather than through composer's per-substep hooks
+    (`SnakeEnvironment` calls it only when no substep hook but this task's
+    `after_substep`, which it reproduces, would run). It keeps dm_control's
+    stepping order (mj_step2 then mj_step1, so positions are current after
+    the step); after each substep's integration |qfrc_actuator * qvel| is
+    taken over all dofs (only the actuated joints carry actuator force).
 
     Raises:
-      control.PhysicsError: MuJoCo flagged an unstable state.
+      control.PhysicsError: MuJoCo raised a warning during the step (as
+        dm_control's `Physics.step` does, any warning counts), or reset the
+        state (time went back), naming when it flagged the state.
     """
     model, data = physics.model.ptr, physics.data.ptr
-    warnings_before = data.warning.number[INSTABILITY_WARNINGS].copy()
+    warnings = data.warning.number
+    warnings_before = warnings.copy()
+    self._step_start_time = data.time
     if self._dof_power.shape[0] != n_substeps:
       self._dof_power = np.zeros((n_substeps, model.nv))
     step_substeps(model, data, self._dof_power)
-    signed_power = self._dof_power
-    raised = data.warning.number[INSTABILITY_WARNINGS] > warnings_before
-    if raised.any():
-      names = [mujoco.mjtWarning(int(w)).name
-               for w in INSTABILITY_WARNINGS[raised]]
+    self._substeps_done = n_substeps
+    raised = warnings > warnings_before
+    dt = model.opt.timestep
+    end = self._step_start_time + n_substeps * dt
+    if raised.any() or abs(data.time - end) > 0.5 * dt:
       raise control.PhysicsError(
-          f'MuJoCo reported {", ".join(names)} at t = {data.time:.3f} s')
-    self._joint_power = substep_mean_power(signed_power[:, self._dof])
+          f'MuJoCo reported {_warning_names(raised)} at t = '
+          f'{self._instability_time(data.time, n_substeps, dt):.4f} s')
+
+  def _instability_time(self, time: float, integrations: int,
+                        dt: float) -> float:
+    """The simulated time at which MuJoCo flagged an unstable state, s.
+
+    MuJoCo's checks (mj_checkPos, mj_checkVel in mj_step1; mj_checkAcc in
+    mj_step2) run before the call integrates; on a bad value they log that
+    time and reset the state (mj_resetData: time 0); the call then
+    completes, integrating from the reset state. So `physics.data.time`
+    after the step counts only the integrations after the reset, and the
+    flagged time is the step's start plus the integrations before it.
+
+    Args:
+      time: `data.time` after the step (or the failing substep).
+      integrations: Integrations the calls of the step would have made
+        (mj_step2 and mj_step each integrate once, mj_step1 not): n for
+        `run_substeps`, completed substeps + 1 for composer's loop, which
+        stops after the substep that failed.
+      dt: The physics timestep, s.
+
+    Returns:
+      The flagged time, or `time` if the state was not reset (MuJoCo's
+      autoreset disabled), when only "by `time`" is known.
+    """
+    start = self._step_start_time
+    if abs(time - (start + integrations * dt)) <= 0.5 * dt:
+      return time
+    return start + (integrations - round(time / dt)) * dt
 
   def after_step(self, physics, random_state):
-    """Computes the step's forward progress and head-progress velocities."""
+    """Computes the step's forward progress, head progress and power.
+
+    After a step MuJoCo flagged (returned only with
+    raise_exception_on_physics_error=False, with reward 0) these figures
+    describe MuJoCo's reset state and mean nothing; the power is NaN if no
+    substep completed.
+    """
     del random_state
     data = physics.data
     dt = self.control_timestep
@@ -359,12 +462,17 @@ class TrackVelocity(composer.Task):
     self._head_progress = float(kinematics.head_progress(
         self._start_centre, data.site_xpos[self._centre_id, :2],
         self._target_point, dt))
+    if self._substeps_done:
+      self._joint_power = substep_mean_power(
+          self._dof_power[:self._substeps_done, self._dof])
+    else:
+      self._joint_power = np.full(self._n_joints, np.nan)
     self._step += 1
 
   def get_reward(self, physics):
     del physics
     return snake_reward(self._target, self._velocity,
-                        self.last_normalised_power)
+                        float(self.reward_power(self.last_power)))
 
   def should_terminate_episode(self, physics):
     del physics
@@ -428,73 +536,334 @@ def _check_speed(name: str, value) -> None:
     raise ValueError(f'{name} must be a finite speed >= 0 m/s, got {value!r}.')
 
 
-class SnakeEnvironment(composer.Environment):
-  """composer.Environment with a tight substep loop and a clear divergence error.
+def _warning_names(raised: np.ndarray) -> str:
+  """The names of the MuJoCo warnings flagged in `raised` (by index)."""
+  names = [mujoco.mjtWarning(int(w)).name for w in np.flatnonzero(raised)]
+  return ', '.join(names) or 'a reset of the state'
 
-  `step` follows `composer.Environment.step` hook for hook, except that the
-  physics substeps run in `TrackVelocity.run_substeps` instead of one Python
-  round trip through every hook per substep: that round trip was most of
-  the overhead composer adds to raw MuJoCo (README, "Speed").
+
+def _noop_body():
+  pass
+
+
+def _noop_body_with_docstring():
+  """A docstring shifts the constants' indices, so the bytecode differs."""
+
+
+# Bytecode of a function whose body does nothing (composer skips such entity
+# hooks by the same test).
+_NOOP_CODES = frozenset(f.__code__.co_code for f in (
+    _noop_body, _noop_body_with_docstring))
+
+
+def _is_noop(method, base_function) -> bool:
+  """Whether a bound hook is `base_function` (a no-op) or does nothing."""
+  function = getattr(method, '__func__', method)
+  if function is base_function:
+    return True
+  code = getattr(function, '__code__', None)
+  return code is not None and code.co_code in _NOOP_CODES
+
+
+def _entities_have_substep_hooks(task) -> bool:
+  """Whether an entity of the task defines a substep hook that does anything.
+
+  An entity's hook counts unless it is composer.Entity's own no-op or an
+  empty function, the same rule composer uses to skip hooks; a hook set on
+  the instance (monkeypatched) counts like an override.
+  """
+  for entity in task.root_entity.iter_entities():
+    if not (_is_noop(entity.before_substep, composer.Entity.before_substep)
+            and _is_noop(entity.after_substep,
+                         composer.Entity.after_substep)):
+      return True
+  return False
+
+
+def _task_substeps_run_fast(task) -> bool:
+  """Whether `task.run_substeps` does all the task's substep hooks do.
+
+  True for a task whose before_substep does nothing and whose after_substep
+  is `TrackVelocity.after_substep` (the power integration `run_substeps`
+  reproduces) or does nothing. A subclass or instance overriding either
+  hook gets composer's stock loop.
+  """
+  if not callable(getattr(task, 'run_substeps', None)):
+    return False
+  after = task.after_substep
+  return (_is_noop(task.before_substep, composer.Task.before_substep)
+          and (getattr(after, '__func__', None) is TrackVelocity.after_substep
+               or _is_noop(after, composer.Task.after_substep)))
+
+
+# composer.Environment's state the fast step reads and writes (dm_control
+# 1.0.x, see setup.py). If a release renames any, every step falls back to
+# composer's own `step`.
+_COMPOSER_STATE = ('_reset_next_step', '_hooks', '_observation_updater',
+                   '_physics', '_n_sub_steps')
+_SUBSTEP_HOOKS = ('before_substep', 'after_substep')
+_COMPOSER_ARGUMENTS = inspect.signature(composer.Environment.__init__)
+
+
+class SnakeEnvironment(composer.Environment):
+  """composer.Environment with a tight substep loop and a clear error.
+
+  It takes every argument composer.Environment takes, with the same
+  meaning. `step` follows `composer.Environment.step` hook for hook,
+  except that the physics substeps run in `TrackVelocity.run_substeps`
+  instead of one Python round trip through every hook per substep: that
+  round trip was most of the overhead composer adds to raw MuJoCo (README,
+  "Speed"). The fast loop is taken only while it skips nothing: when the
+  task has no substep hook but the power integration `run_substeps` does
+  itself (checked every step), no entity has one and the physics steps as
+  `run_substeps` does, dm_control's legacy step without RK4 (both checked
+  at every reset, when composer memoises entity hooks and compiles the
+  physics), and no extra substep hook was added. Otherwise `step` is
+  composer's own.
+
+  Two differences from composer, on purpose:
+    * A diverged simulation raises `SimulationDivergedError` (a
+      `control.PhysicsError`) that says when MuJoCo flagged the state, and
+      the next `step` resets; composer raises a bare PhysicsError and steps
+      on from MuJoCo's reset state. With
+      raise_exception_on_physics_error=False both log a warning and end
+      the episode (LAST, reward 0, discount 0).
+    * `time_limit` ends the episode once the physics time is within half a
+      physics timestep of the limit: composer compares the accumulated
+      float time, which after 80 substeps of 12.5 ms is 0.9999999999999984
+      s, so a 1 s limit ran 21 steps of 50 ms instead of 20.
   """
 
+  def __init__(self, task, *args, **kwargs):
+    """Builds the environment; arguments as `composer.Environment`'s."""
+    arguments = _COMPOSER_ARGUMENTS.bind(self, task, *args, **kwargs)
+    arguments.apply_defaults()
+    self._time_limit_s = float(arguments.arguments['time_limit'])
+    self._raise_on_physics_error = bool(
+        arguments.arguments['raise_exception_on_physics_error'])
+    # The time limit is applied in `_at_time_limit`, in both loops.
+    arguments.arguments['time_limit'] = float('inf')
+    self._extra_substep_hooks = False
+    self._fast_loop_possible = False  # until scanned.
+    super().__init__(*arguments.args[1:], **arguments.kwargs)
+    self._fast_loop_supported = all(
+        hasattr(self, name) for name in _COMPOSER_STATE)
+    self._scan_for_fast_loop()
+
+  @property
+  def time_limit(self) -> float:
+    """The episode's time limit in s (inf for none)."""
+    return self._time_limit_s
+
+  @property
+  def uses_fast_loop(self) -> bool:
+    """Whether the next `step` runs the substeps in `run_substeps`."""
+    return self._fast_loop_possible and _task_substeps_run_fast(self._task)
+
+  def add_extra_hook(self, hook_name, hook_callable):
+    super().add_extra_hook(hook_name, hook_callable)
+    if hook_name in _SUBSTEP_HOOKS:
+      self._extra_substep_hooks = True
+      self._fast_loop_possible = False
+
+  def reset(self):
+    timestep = super().reset()
+    self._scan_for_fast_loop()
+    return timestep
+
+  def _scan_for_fast_loop(self) -> None:
+    """What of `uses_fast_loop` holds for the episode, read at each reset.
+
+    composer memoises entity hooks and builds the physics (legacy_step,
+    integrator) when it compiles, at reset; so the entities and physics are
+    scanned then, the task's own hooks (cheap to check) at every step.
+    """
+    if not self._fast_loop_supported or self._extra_substep_hooks:
+      self._fast_loop_possible = False
+      return
+    physics = self._physics
+    self._fast_loop_possible = (
+        not _entities_have_substep_hooks(self._task)
+        and getattr(physics, 'legacy_step', True)
+        and physics.model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4)
+
+  def _at_time_limit(self) -> bool:
+    """Whether the physics time has reached `time_limit`.
+
+    The time advances in whole physics timesteps, up to float rounding;
+    within half a timestep of the limit is at it.
+    """
+    physics = self._physics
+    return physics.time() >= self._time_limit_s - 0.5 * physics.timestep()
+
   def step(self, action):
+    """Updates the environment using the action and returns a `TimeStep`."""
+    if not self.uses_fast_loop:
+      return self._composer_step(action)
     if self._reset_next_step:
       self._reset_next_step = False
       return self.reset()
-    physics = self._physics_proxy
-    self._hooks.before_step(physics, action, self._random_state)
-    self._observation_updater.prepare_for_next_control_step()
+    task, physics, random_state = self._task, self.physics, self.random_state
+    n_sub_steps = self._n_sub_steps
+    updater = self._observation_updater
+    self._hooks.before_step(physics, action, random_state)
+    updater.prepare_for_next_control_step()
+    diverged = False
     try:
-      self._task.run_substeps(self._physics, self._n_sub_steps)
+      task.run_substeps(self._physics, n_sub_steps)
     except control.PhysicsError as e:
-      self._reset_next_step = True
-      raise SimulationDivergedError(
-          f'The simulation diverged ({e}); the episode is over, call '
-          'reset(). Usual causes: a physics_timestep too large for the '
-          'contact stiffness, or extreme snake parameters.') from e
+      if self._raise_on_physics_error:
+        self._reset_next_step = True
+        raise _diverged_error(str(e)) from e
+      logging.warning('%s; the episode ends.', e)
+      diverged = True
     # The updater counts physics steps: its schedule needs one call per
     # substep, though only the last one computes observations.
-    for _ in range(self._n_sub_steps - 1):
-      self._observation_updater.update()
-    self._hooks.after_step(physics, self._random_state)
-    self._observation_updater.update()
-    reward = self._task.get_reward(physics)
-    discount = self._task.get_discount(physics)
-    observation = self._observation_updater.get_observation()
-    if self._task.should_terminate_episode(physics):
+    for _ in range(n_sub_steps - 1):
+      updater.update()
+    self._hooks.after_step(physics, random_state)
+    updater.update()
+    if diverged:
+      reward, discount, last = 0.0, 0.0, True
+    else:
+      reward = task.get_reward(physics)
+      discount = task.get_discount(physics)
+      last = task.should_terminate_episode(physics) or self._at_time_limit()
+    observation = updater.get_observation()
+    if last:
       self._reset_next_step = True
       return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount,
                              observation)
     return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, observation)
 
+  def _composer_step(self, action) -> dm_env.TimeStep:
+    """composer's stock `step`, with this class's error and time limit."""
+    try:
+      timestep = super().step(action)
+    except control.PhysicsError as e:
+      self._reset_next_step = True
+      detail = str(e)
+      task = self._task
+      if isinstance(task, TrackVelocity):
+        # composer stopped after the failing substep, which the task's
+        # after_substep did not count.
 
-class SimulationDivergedError(RuntimeError):
-  """MuJoCo reported an unstable state (NaN or huge accelerations)."""
+        when = task._instability_time(self._physics.data.time,
+                                      task._substeps_done + 1,
+                                      self._physics.timestep())
+        detail += f' at t = {when:.4f} s'
+      raise _diverged_error(detail) from e
+    if timestep.mid() and self._at_time_limit():
+      self._reset_next_step = True
+      return timestep._replace(step_type=dm_env.StepType.LAST)
+    return timestep
 
 
-def _make_env(task: TrackVelocity, random, environment_kwargs):
+class SimulationDivergedError(control.PhysicsError):
+  """MuJoCo reported an unstable state (NaN or huge accelerations).
+
+  A `control.PhysicsError` (a RuntimeError), so code written for composer's
+  error catches it.
+  """
+
+
+def _diverged_error(detail: str) -> SimulationDivergedError:
+  return SimulationDivergedError(
+      f'The simulation diverged ({detail}); the episode is over, call '
+      'reset(). Usual causes: a physics_timestep too large for the contact '
+      'stiffness, or extreme snake parameters.')
+
+
+SNAKE_KWARGS = frozenset(robot.SnakeConfig.field_names()) | {'preset'}
+
+
+def task_kwargs_of(task_class) -> frozenset[str]:
+  """The task_kwargs a factory building `task_class` accepts.
+
+  The task's constructor arguments plus the snake constants that
+  `make_environment` turns into its `snake`. A constructor taking **kwargs
+  is taken to hand them to its base class's (`super().__init__(**kwargs)`),
+  whose arguments count too.
+  """
+  names = set()
+  for cls in task_class.__mro__:
+    if '__init__' not in vars(cls):
+      continue
+    parameters = inspect.signature(vars(cls)['__init__']).parameters.values()
+    names.update(p.name for p in parameters
+                 if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+    if not any(p.kind is p.VAR_KEYWORD for p in parameters):
+      break
+  return frozenset(names - {'self'}) | SNAKE_KWARGS
+
+
+def check_task_kwargs(task_class, task_kwargs) -> None:
+  """Names the keys `task_class` does not take, before any model is built.
+
+  Raises:
+    ValueError: Unknown keys, listing the valid ones.
+  """
+  valid = task_kwargs_of(task_class)
+  unknown = set(task_kwargs) - valid
+  if unknown:
+    raise ValueError(f'Unknown task_kwargs {sorted(unknown)} of '
+                     f'{task_class.__name__}; valid: {sorted(valid)}.')
+
+
+def make_environment(task_class, random=None, environment_kwargs=None,
+                     task_kwargs=None) -> SnakeEnvironment:
+  """A `SnakeEnvironment` of `task_class(**task_kwargs)`: a factory's body.
+
+  Every snake task factory builds its environment here, so each checks the
+  task_kwargs against its own task (a subclass with other arguments
+  included) and takes a preset and snake constants on top of them.
+
+  Args:
+    task_class: `TrackVelocity` or a subclass.
+    random: Seed or `numpy.random.RandomState` of the environment.
+    environment_kwargs: Arguments of `composer.Environment`.
+    task_kwargs: Arguments of the task, a snake `preset` and snake
+      constants (see `SnakeConfig`).
+
+  Raises:
+    ValueError: An unknown key, or an invalid value, named.
+  """
+  task_kwargs = dict(task_kwargs or {})
+  check_task_kwargs(task_class, task_kwargs)
   environment_kwargs = dict(environment_kwargs or {})
   environment_kwargs.setdefault('strip_singleton_obs_buffer_dim', True)
+  task = task_class(**_split_snake_kwargs(task_kwargs))
   return SnakeEnvironment(task, random_state=random, **environment_kwargs)
 
 
+def _builds(task_class):
+  """Declares the task a factory builds, so `suite.load` checks its kwargs.
+
+  `suite.load` reads the factory's `valid_task_kwargs` and names unknown
+  keys before calling it.
+  """
+  def decorate(factory):
+    factory.valid_task_kwargs = task_kwargs_of(task_class)
+    return factory
+  return decorate
+
+
 @SUITE.add('benchmarking')
+@_builds(TrackVelocity)
 def track_velocity(random=None, environment_kwargs=None, **task_kwargs):
   """The paper's task: track v_t (schedule 0.05-0.25 m/s) efficiently."""
-  return _make_env(TrackVelocity(**_split_snake_kwargs(task_kwargs)), random,
-                   environment_kwargs)
+  return make_environment(TrackVelocity, random, environment_kwargs,
+                          task_kwargs)
 
 
 @SUITE.add('benchmarking')
+@_builds(TrackVelocity)
 def track_velocity_torque(random=None, environment_kwargs=None, **task_kwargs):
   """The same task driven by torque motors instead of servos."""
   task_kwargs = dict(task_kwargs)
   task_kwargs.setdefault('actuator', 'torque')
-  return _make_env(TrackVelocity(**_split_snake_kwargs(task_kwargs)), random,
-                   environment_kwargs)
-
-
-SNAKE_KWARGS = frozenset(robot.SnakeConfig.field_names()) | {'preset'}
+  return make_environment(TrackVelocity, random, environment_kwargs,
+                          task_kwargs)
 
 
 def _split_snake_kwargs(task_kwargs: dict) -> dict:

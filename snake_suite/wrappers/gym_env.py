@@ -30,6 +30,8 @@ except ImportError as e:  # pragma: no cover - depends on the installation
 from snake_suite import suite
 from snake_suite.tasks import snake
 
+__all__ = ['SnakeGymEnv']
+
 
 class SnakeGymEnv(gym.Env):
   """Gymnasium adapter of `suite.load(domain_name, task_name, ...)`.

@@ -1,0 +1,142 @@
+"""Argument types shared by the commands, validated where they are parsed.
+
+argparse turns the `ArgumentTypeError` these raise into a usage line that
+names the flag, with exit code 2, before any work starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Callable
+
+
+def _number(text: str, cast: Callable[[str], float]) -> float:
+  try:
+    return cast(text)
+  except ValueError:
+    raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+
+
+def positive_int(text: str) -> int:
+  """An integer >= 1 (counts, steps, workers)."""
+  value = int(_number(text, int))
+  if value < 1:
+    raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
+  return value
+
+
+def non_negative_int(text: str) -> int:
+  value = int(_number(text, int))
+  if value < 0:
+    raise argparse.ArgumentTypeError(f'must be >= 0, got {value}')
+  return value
+
+
+def finite_float(text: str) -> float:
+  value = float(_number(text, float))
+  if not math.isfinite(value):
+    raise argparse.ArgumentTypeError(f'must be finite, got {text!r}')
+  return value
+
+
+def positive_float(text: str) -> float:
+  value = finite_float(text)
+  if value <= 0:
+    raise argparse.ArgumentTypeError(f'must be > 0, got {value:g}')
+  return value
+
+
+def unit_interval(text: str) -> float:
+  """A value in (0, 1], such as a discount or GAE lambda."""
+  value = finite_float(text)
+  if not 0 < value <= 1:
+    raise argparse.ArgumentTypeError(f'must lie in (0, 1], got {value:g}')
+  return value
+
+
+def float_list(text: str, *, positive: bool = False) -> tuple[float, ...]:
+  """Comma-separated finite numbers: non-empty, no duplicates."""
+  parts = [p.strip() for p in text.split(',')]
+  if not text.strip() or any(not p for p in parts):
+    raise argparse.ArgumentTypeError(
+        f'expected comma-separated numbers, got {text!r}')
+  values = tuple(positive_float(p) if positive else finite_float(p)
+                 for p in parts)
+  if len(set(values)) != len(values):
+    raise argparse.ArgumentTypeError(f'duplicate values in {text!r}')
+  return values
+
+
+def positive_float_list(text: str) -> tuple[float, ...]:
+  return float_list(text, positive=True)
+
+
+def int_list(text: str) -> tuple[int, ...]:
+  """Comma-separated integers >= 0: non-empty, no duplicates."""
+  parts = [p.strip() for p in text.split(',')]
+  if not text.strip() or any(not p for p in parts):
+    raise argparse.ArgumentTypeError(
+        f'expected comma-separated integers, got {text!r}')
+  values = tuple(non_negative_int(p) for p in parts)
+  if len(set(values)) != len(values):
+    raise argparse.ArgumentTypeError(f'duplicate values in {text!r}')
+  return values
+
+
+def json_object(text: str) -> dict:
+  """A JSON object, e.g. --task-kwargs '{"n_modules": 12}'."""
+  try:
+    value = json.loads(text)
+  except json.JSONDecodeError as e:
+    raise argparse.ArgumentTypeError(f'not JSON ({e.msg}): {text!r}') from None
+  if not isinstance(value, dict):
+    raise argparse.ArgumentTypeError(f'expected a JSON object, got {text!r}')
+  return value
+
+
+def add_task_arguments(parser: argparse.ArgumentParser) -> None:
+  """--domain, --task and --task-kwargs: which environment a tool uses."""
+  from snake_suite import suite
+  parser.add_argument('--domain', default=suite.DEFAULT_DOMAIN,
+                      help=f'suite domain (default {suite.DEFAULT_DOMAIN})')
+  parser.add_argument('--task', default=suite.DEFAULT_TASK,
+                      help=f'task of the domain (default {suite.DEFAULT_TASK};'
+                           ' `snake-suite list` shows them all)')
+  parser.add_argument('--task-kwargs', type=json_object, default={},
+                      metavar='JSON',
+                      help='task or snake constants as a JSON object, e.g. '
+                           '\'{"preset": "light"}\'')
+
+
+def task_spec(args: argparse.Namespace):
+  """The `suite.TaskSpec` the task flags name, checked against the registry."""
+  from snake_suite import suite
+  return suite.TaskSpec(args.domain, args.task, dict(args.task_kwargs))
+
+
+def add_search_arguments(parser: argparse.ArgumentParser) -> None:
+  """What `grid-search` and `bayesopt` share: protocol and executor."""
+  from snake_suite.agents import gait, gait_engine, search
+  from snake_suite.protocol import evaluation
+  parser.add_argument('--out', required=True, help='output folder')
+  parser.add_argument('--steps', type=positive_int,
+                      default=evaluation.EPISODE_STEPS,
+                      help='control steps per evaluation')
+  parser.add_argument('--skip', type=non_negative_int,
+                      default=evaluation.SKIP_STEPS,
+                      help='leading steps left out')
+  parser.add_argument('--seed', type=int, default=0)
+  parser.add_argument('--threads', type=positive_int,
+                      default=gait_engine.DEFAULT_THREADS,
+                      help='rollout threads (local) or local Ray CPUs')
+  parser.add_argument('--executor', choices=search.EXECUTORS, default='local')
+  parser.add_argument('--address', default=None,
+                      help='address of a running Ray cluster (ray only)')
+  parser.add_argument('--no-progress', action='store_true',
+                      help='hide the progress bar')
+  parser.add_argument('--convention', choices=gait.CONVENTIONS,
+                      default=gait.DEFAULT_CONVENTION,
+                      help="gait equation: the authors' code (default) or "
+                           'the printed equation')

@@ -1,0 +1,131 @@
+"""`snake-suite bench WHAT`: the speed benchmarks, side by side in one run.
+
+* `env`: environment steps/s against raw MuJoCo steps/s on the same model;
+* `grid`: the batched gait engine at 1 and 2 threads against a bare
+  `mujoco.rollout` of the same sets;
+* `ppo`: PPO training throughput, in-house against Stable-Baselines3;
+* `record`: an episode with and without Rerun recording.
+
+Each prints its ratios with the load average: absolute times on a shared
+machine are noisy, ratios measured in one run are not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+from snake_suite.cli import arguments
+
+_DEFAULT_TARGET = 0.15  # m/s, the paper's savings example.
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  benches = parser.add_subparsers(dest='bench', metavar='WHAT', required=True)
+  env = benches.add_parser('env', help='env steps/s vs raw MuJoCo steps/s')
+  env.add_argument('--steps', type=arguments.positive_int, default=1000)
+  env.add_argument('--rounds', type=arguments.positive_int, default=3)
+  env.set_defaults(bench_func=_env)
+
+  grid = benches.add_parser('grid', help='the batched gait engine (1 vs 2 '
+                            'threads, vs a bare mujoco.rollout)')
+  grid.add_argument('--sets', type=arguments.positive_int, default=32,
+                    help='parameter sets per measurement')
+  grid.add_argument('--steps', type=arguments.positive_int, default=1000)
+  grid.add_argument('--repeats', type=arguments.positive_int, default=2,
+                    help='interleaved repetitions; the best counts')
+  grid.add_argument('--json', help='also write the figures to this file')
+  grid.set_defaults(bench_func=_grid)
+
+  ppo = benches.add_parser('ppo', help='PPO training throughput: in-house '
+                           'vs SB3')
+  ppo.add_argument('--out', default='runs/bench_ppo', help='result folder')
+  ppo.add_argument('--steps', type=arguments.non_negative_int,
+                   default=200_000,
+                   help='training steps of each PPO (0: workers only)')
+  ppo.add_argument('--chunk', type=arguments.positive_int, default=32_768,
+                   help='steps per alternating training piece')
+  ppo.add_argument('--anchor', action='store_true',
+                   help='also train SB3 with one copy, n_steps 2048, '
+                        "minibatch 64 (the issue's anchor)")
+  ppo.add_argument('--rounds', type=arguments.positive_int, default=3,
+                   help='rounds of the worker measurement')
+  from snake_suite.cli import train
+  train.add_config_arguments(ppo)
+  ppo.set_defaults(bench_func=_ppo)
+
+  record = benches.add_parser('record', help='an episode with and without '
+                              'recording')
+  record.add_argument('--steps', type=arguments.positive_int, default=1000)
+  record.add_argument('--repeats', type=arguments.positive_int, default=5)
+  record.add_argument('--target-velocity', type=arguments.positive_float,
+                      default=_DEFAULT_TARGET)
+  record.add_argument('--per-step-log', action='store_true',
+                      help='also time one rr.log call per entity and step')
+  record.set_defaults(bench_func=_record)
+
+
+def run(args: argparse.Namespace) -> int:
+  return args.bench_func(args)
+
+
+def _env(args: argparse.Namespace) -> int:
+  from snake_suite.benchmarks import env_speed
+  print(env_speed.format_result(env_speed.bench_env(args.steps, args.rounds)))
+  return 0
+
+
+def _grid(args: argparse.Namespace) -> int:
+  from snake_suite.agents import gait_engine
+  result = gait_engine.benchmark(n_sets=args.sets, steps=args.steps,
+                                 repeats=args.repeats, chunk_size=args.sets)
+  for key, value in result.items():
+    print(f'{key:36s} {value:.3f}' if isinstance(value, float) else
+          f'{key:36s} {value}')
+  if args.json:
+    from snake_suite.utils import fileio
+    fileio.write_json(args.json, result)
+  return 0
+
+
+def _ppo(args: argparse.Namespace) -> int:
+  from snake_suite.benchmarks import ppo_speed
+  from snake_suite.cli import train
+  config, _ = train.config_from_args(args)
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  collection = ppo_speed.measure_collection(rounds=args.rounds)
+  print(ppo_speed.markdown(collection, None, config), flush=True)
+  training = None
+  if args.steps > 0:
+    ppo_speed.check_sb3()
+    training = ppo_speed.compare_training(config, args.steps, args.chunk,
+                                          args.anchor)
+  result = {'config': config.to_dict(), 'collection': collection,
+            'training': training}
+  text = ppo_speed.markdown(collection, training, config)
+  from snake_suite.utils import fileio
+  fileio.write_json(out / 'bench_ppo.json', result)
+  fileio.write_text(out / 'bench_ppo.md', text)
+  print(text)
+  return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+  from snake_suite.reporting import recording
+  result = recording.benchmark(steps=args.steps, repeats=args.repeats,
+                               target_velocity=args.target_velocity,
+                               per_step_log=args.per_step_log)
+  print(f'{result["steps"]}-step episode, median of {args.repeats}:')
+  print(f'  without recording          {result["plain"] * 1e3:8.1f} ms')
+  print(f'  with capture (loop only)   {result["capture"] * 1e3:8.1f} ms')
+  print(f'  save_rrd (send_columns)    {result["save"] * 1e3:8.1f} ms '
+        f'(first in process: {result["save_first"] * 1e3:.1f} ms)')
+  print(f'  with recording, total      {result["recorded"] * 1e3:8.1f} ms')
+  if 'per_step_log' in result:
+    print(f'  per-step rr.log instead    {result["per_step_log"] * 1e3:8.1f} '
+          'ms (poses and 12 series only)')
+  print(f'overhead: {result["overhead_percent"]:+.1f} % wall clock, '
+        f'{result["cpu_overhead_percent"]:+.1f} % process CPU time '
+        '(budget: +20 %)')
+  return 0

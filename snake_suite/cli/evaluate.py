@@ -1,0 +1,69 @@
+"""`snake-suite evaluate CONTROLLER --out DIR`: the paper's section 6.
+
+CONTROLLER is a spec (`ppo:pretrained`, `ppo:PATH`, `gait:...`,
+`module:attribute`); a bare `pretrained` or policy file also works. Each
+target velocity 0.025, 0.030, ..., 0.25 m/s runs the shared protocol.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import pandas as pd
+
+from snake_suite.agents import controllers
+from snake_suite.cli import arguments
+from snake_suite.protocol import evaluation
+from snake_suite.protocol.envelope import lower_envelope
+from snake_suite.reporting import figures, ppo_figures, ppo_report
+from snake_suite.utils import fileio
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument('controller', metavar='CONTROLLER',
+                      help="a controller spec, or 'pretrained' / a PPO file")
+  parser.add_argument('--out', required=True, help='result folder')
+  parser.add_argument('--targets', type=arguments.positive_float_list,
+                      default=None,
+                      help='comma-separated target velocities (default: '
+                           "the paper's 0.025:0.005:0.25)")
+  parser.add_argument('--grid', help='grid-search table (default: shipped)')
+  parser.add_argument('--bayesopt', help='BO table (default: shipped)')
+  parser.add_argument('--seed', type=int, default=0,
+                      help='environment seed of the protocol')
+
+
+def run(args: argparse.Namespace) -> int:
+  out = pathlib.Path(args.out)
+  controller = controllers.resolve(args.controller)
+  policy = controller.make()
+  grid, bayesopt = ppo_report.baseline_tables(args.grid, args.bayesopt)
+  known = [t for t in (grid, bayesopt) if t is not None]
+  envelope = (lower_envelope(pd.concat(known, ignore_index=True))
+              if known else None)
+  targets = args.targets or ppo_report.TARGET_VELOCITIES
+  table = ppo_report.evaluate_policy(policy, controller.spec, targets,
+                                     envelope, args.seed)
+  evaluation.write_table(table, out / ppo_report.RESULTS_CSV)
+  figures.save_figure(ppo_figures.figure3(table, grid, bayesopt),
+                      str(out / 'figure3'))
+  ppo_row = table.loc[(table['target_velocity_mps']
+                       - ppo_figures.FIGURE5_VELOCITY).abs().idxmin()]
+  gait_row = None
+  if known:
+    gait_row = ppo_figures.most_efficient_at(
+        pd.concat(known, ignore_index=True), ppo_row['velocity_mps'])
+  figures.save_figure(ppo_figures.figure5(ppo_row, gait_row),
+                      str(out / 'figure5'))
+  summary = ppo_report.summarise(table)
+  summary['baselines'] = [n for n, t in (('grid', grid),
+                                         ('bayesopt', bayesopt)) if t is not None]
+  fileio.write_text(out / 'summary.json', json.dumps(summary, indent=2) + '\n')
+  columns = ['target_velocity_mps', 'velocity_mps', 'velocity_error_mps',
+             'power_w', 'envelope_power_w', 'power_over_envelope',
+             'p_over_floor']
+  print(table[columns].to_string(index=False, float_format='%.4f'))
+  print(json.dumps(summary, indent=2))
+  return 0
