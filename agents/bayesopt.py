@@ -129,7 +129,7 @@ def band_bounds(band: int, convention: str
 def startup_points(n: int, seed: int, bounds: Mapping[str, tuple[float, float]]
                    ) -> list[dict[str, float]]:
   """A seeded Latin hypercube over the optimised parameters' bounds."""
-  from scipy.stats import qmc  # pylint: disable=g-import-not-at-top
+  from scipy.stats import qmc
   unit = qmc.LatinHypercube(d=len(OPTIMISED), seed=seed).random(n)
   lo = np.array([bounds[k][0] for k in OPTIMISED])
   hi = np.array([bounds[k][1] for k in OPTIMISED])
@@ -138,7 +138,7 @@ def startup_points(n: int, seed: int, bounds: Mapping[str, tuple[float, float]]
 
 
 def _distributions(bounds):
-  import optuna  # pylint: disable=g-import-not-at-top
+  import optuna
   return {k: optuna.distributions.FloatDistribution(*bounds[k])
           for k in OPTIMISED}
 
@@ -173,7 +173,7 @@ class _Study:
 
   def __init__(self, storage, band: int, seed: int, n_startup: int,
                n_total: int, bounds, objective: str):
-    import optuna  # pylint: disable=g-import-not-at-top
+    import optuna
     self._optuna = optuna
     self.index = self.band = band
     self._seed, self._n_startup, self._n_total = seed, n_startup, n_total
@@ -383,13 +383,20 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   objective, seed = settings['objective'], settings['seed']
   steps, skip = settings['steps'], settings['skip']
   task_kwargs = settings['task_kwargs']
-  import optuna  # pylint: disable=g-import-not-at-top
+  import optuna
   optuna.logging.set_verbosity(optuna.logging.WARNING)
-  storage = optuna.storages.RDBStorage(
-      f'sqlite:///{os.path.abspath(os.path.join(out_dir, DATABASE))}')
+  database = os.path.abspath(os.path.join(out_dir, DATABASE))
   n_total = n_startup + n_guided
-  studies = [_Study(storage, k, seed, n_startup, n_total,
-                    band_bounds(k, convention), objective) for k in bands]
+  import sqlalchemy.exc
+  try:
+    storage = optuna.storages.RDBStorage(f'sqlite:///{database}')
+    studies = [_Study(storage, k, seed, n_startup, n_total,
+                      band_bounds(k, convention), objective) for k in bands]
+  except (sqlalchemy.exc.SQLAlchemyError,
+          optuna.exceptions.OptunaError) as e:
+    raise ValueError(f'{database} is not a readable Optuna database '
+                     f'({type(e).__name__}); it is corrupt: restore it, or '
+                     'delete it to restart the studies.') from e
   started, start_time = search.utc_now(), time.perf_counter()
   done = sum(min(s.n_complete, n_total) for s in studies)
   bar = tqdm.tqdm(total=n_total * len(studies), initial=done, unit='eval',
@@ -436,7 +443,7 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
 
 def results_table(studies, objective: str) -> pd.DataFrame:
   """Every completed evaluation from the studies' databases, in order."""
-  import optuna  # pylint: disable=g-import-not-at-top
+  import optuna
   rows = []
   for s in studies:
     for trial in s.trials(optuna.trial.TrialState.COMPLETE):

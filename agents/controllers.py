@@ -3,6 +3,7 @@
     gait:OMEGA,Y,A,LAMBDA      the gait equation (A, LAMBDA in degrees);
                                `gait:...:paper` for the printed convention
     ppo:pretrained             the shipped PPO policy
+    ppo:NAME                   a shipped variant (`ppo.shipped_variants()`)
     ppo:PATH                   a PPO checkpoint or exported policy file
     module:attribute           your own code, e.g. `mylab.gaits:wave`
 
@@ -79,16 +80,23 @@ def gait_controller(params: dict[str, float], convention: str | None = None,
 
 
 def ppo_controller(source: str) -> Controller:
-  """The shipped PPO policy ('pretrained') or a checkpoint file."""
-  if source != 'pretrained' and not os.path.isfile(source):
-    raise FileNotFoundError(f'No PPO policy file at {source}.')
+  """The shipped PPO policy ('pretrained'), a shipped variant by name, or a
+  checkpoint file."""
   try:
     from snake_suite.agents import ppo
   except ImportError as e:
     raise ControllerUnavailableError(
         f'ppo:{source} needs snake_suite.agents.ppo ({e}).') from e
+  variants = ppo.shipped_variants()
+  if source != 'pretrained' and source not in variants and not (
+      os.path.isfile(source)):
+    raise FileNotFoundError(f'No PPO policy file at {source} (nor a shipped '
+                            f'variant: {sorted(variants)}).')
   if source == 'pretrained':
     make, checkpoint = ppo.load_pretrained, 'pretrained'
+  elif source in variants and not os.path.isfile(source):
+    make = lambda: ppo.load_variant(source)
+    checkpoint = f'variant {source}'
   else:
     path = os.path.abspath(source)
     make, checkpoint = (lambda: ppo.load_policy(path)), path

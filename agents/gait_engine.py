@@ -317,7 +317,8 @@ class BatchedEngine:
     table['convention'] = self._convention
     if not frames:
       return pd.concat([table, pd.DataFrame(
-          columns=evaluation.RESULT_COLUMNS)], axis=1)
+          columns=evaluation.result_columns(self._constants.n_joints))],
+          axis=1)
     results = pd.concat(frames, ignore_index=True)
     results.insert(0, 'controller', CONTROLLER)
     results['target_velocity_mps'] = self._target

@@ -160,26 +160,70 @@ class LocalExecutor:
 class RayExecutor:
   """Chunks as Ray tasks; yields them as they finish."""
 
+  # Seconds to wait for a cluster's port to answer. `ray.init` itself
+  # retries an unreachable cluster for minutes without a word.
+  CONNECT_TIMEOUT_S = 5.0
+
   def __init__(self, engine_kwargs: Mapping, address: str | None = None,
                num_cpus: int | None = None):
     """Connects to `address`, or starts a local Ray instance.
 
     Raises:
-      ValueError: Ray is not installed.
+      ValueError: Ray is not installed, or nothing answers at `address`
+        within `CONNECT_TIMEOUT_S` (the message names it).
     """
     try:
-      import ray  # pylint: disable=g-import-not-at-top
+      import ray
     except ImportError as e:
       raise ValueError("--executor ray needs Ray: pip install "
                        "'snake-suite[ray]'.") from e
     self._ray = ray
     self._started = not ray.is_initialized()
     if self._started:
+      if address:
+        self.check_address(address, self.CONNECT_TIMEOUT_S)
       ray.init(address=address, num_cpus=None if address else num_cpus,
                include_dashboard=False, log_to_driver=False)
     # One rollout thread per task: Ray spreads tasks over the CPUs.
     self._engine_kwargs = {**engine_kwargs, 'nthread': 1}
     self._remote = ray.remote(num_cpus=1)(evaluate_chunk)
+
+  @staticmethod
+  def check_address(address: str, timeout: float = CONNECT_TIMEOUT_S
+                    ) -> None:
+    """Raises ValueError unless a server answers at a HOST:PORT address.
+
+    `address` is a cluster's GCS address (`HOST:PORT`, what `ray start
+    --head` prints) or a Ray Client one (`ray://HOST:PORT`); 'auto' and
+    'local' are left to Ray, which fails fast on them.
+    """
+    hostport = address.strip()
+    scheme, sep, rest = hostport.partition('://')
+    if sep:
+      hostport = rest
+    if hostport in ('auto', 'local'):
+      return
+    host, sep, port_text = hostport.rstrip('/').rpartition(':')
+    host = host.strip('[]')  # [::1]:6379
+    try:
+      port = int(port_text)
+    except ValueError:
+      port = -1
+    if not sep or not host or not 0 < port < 65536:
+      raise ValueError(f'--address {address!r} is not a Ray address: give '
+                       "HOST:PORT (or ray://HOST:PORT, 'auto').")
+    import socket
+    try:
+      with socket.create_connection((host, port), timeout=timeout):
+        pass
+    except OSError as e:
+      reason = ('timed out' if isinstance(e, TimeoutError) else
+                e.strerror or str(e) or type(e).__name__)
+      raise ValueError(f'cannot reach a Ray cluster at --address {address} '
+                       f'({reason}, waited up to {timeout:g} s): is its head '
+                       'running (`ray start --head`) and the address right? '
+                       'Leave --address out to start a local Ray '
+                       'instance.') from None
 
   @property
   def parallelism(self) -> int:

@@ -43,7 +43,11 @@ def test_engines_agree_on_every_figure(convention, task_kwargs):
   assert list(batch.columns) == list(reference.columns)
   np.testing.assert_allclose(batch[COMPARED].to_numpy(float),
                              reference[COMPARED].to_numpy(float), rtol=1e-9)
-  assert (batch.power_w > 1e-4).all()  # real gaits, not all zeros.
+  # The figures tell the sets apart: matching rows, not a shared constant
+  # (say all zeros), make the engines agree.
+  assert not np.allclose(batch[COMPARED].to_numpy(float),
+                         reference[COMPARED].iloc[::-1].to_numpy(float),
+                         rtol=1e-3)
   assert not batch.diverged.any()
   pd.testing.assert_frame_equal(batch.drop(columns=COMPARED),
                                 reference.drop(columns=COMPARED),
@@ -66,8 +70,29 @@ def test_engines_agree_step_by_step():
     np.testing.assert_allclose(joint_power[0, k], env.task.last_joint_power,
                                rtol=1e-9, atol=1e-14)
   assert not diverged[0]
-  # The closed loop steers: the heading error it acts on is not zero.
-  assert abs(timestep.observation['heading_error'][0]) > 1e-4
+  # The engine steers as the task's closed loop does: the same gait blind
+  # to its heading error (open loop) moves measurably otherwise.
+  env = evaluation.make_environment(steps=STEPS)
+  blind, timestep = GaitEquation(**params), env.reset()
+  open_loop = []
+  for k in range(STEPS):
+    observation = dict(timestep.observation, heading_error=np.zeros(1))
+    timestep = env.step(blind(timestep._replace(observation=observation)))
+    open_loop.append(env.task.last_velocity)
+  assert np.abs(velocity[0] - open_loop).max() > 1e-3  # m/s
+
+
+def test_power_rises_with_amplitude_and_frequency():
+  # Larger and faster joint swings cost more: a physical check of the
+  # figures, independent of the dm_env engine.
+  omegas, amplitudes = (0.5, 1.0, 2.0), (40.0, 80.0, 120.0)
+  sets = pd.DataFrame([(w, 0.2, a, 120.0) for w in omegas
+                       for a in amplitudes], columns=SETS.columns)
+  with gait_engine.BatchedEngine(nthread=2, steps=STEPS, skip=SKIP) as engine:
+    power = engine.evaluate(sets).power_w.to_numpy().reshape(3, 3)
+  assert (np.diff(power, axis=1) > 0).all()  # amplitude, per omega.
+  assert (np.diff(power, axis=0) > 0).all()  # omega, per amplitude.
+  assert power[0, 0] > 0.5  # W: the servos work even for the gentlest.
 
 
 def test_results_do_not_depend_on_threads_or_chunks():

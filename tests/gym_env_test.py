@@ -35,17 +35,36 @@ def test_time_limit_is_a_truncation_not_a_termination():
   assert flags == [(False, False), (False, False), (False, True)]
 
 
-def test_target_schedule_and_reset_options_set_the_target():
-  schedule = workers.TargetSchedule((0.05, 0.25), warmup_episodes=1,
-                                            warmup_velocity=0.1)
-  env = gym_env.SnakeGymEnv(target_schedule=schedule)
-  targets = [env.reset()[0][-1] for _ in range(3)]
-  np.testing.assert_allclose(targets, [0.1, 0.25, 0.05], rtol=1e-6)
+def test_task_schedule_warmup_and_reset_options_set_the_target():
+  env = gym_env.SnakeGymEnv(task_kwargs={
+      'schedule': (0.05, 0.25), 'warmup_episodes': 1,
+      'warmup_velocity': 0.1})
+  targets = []
+  for _ in range(4):
+    obs, info = env.reset()
+    targets.append(obs[-1])
+    # The observation is the task's own target, not a patched copy.
+    assert obs[-1] == np.float32(env.dm_env.task.target_velocity)
+    assert info['target_velocity'] == env.dm_env.task.target_velocity
+  np.testing.assert_allclose(targets, [0.1, 0.05, 0.25, 0.05], rtol=1e-6)
   obs, _ = env.reset(options={'target_velocity': 0.15})
   np.testing.assert_allclose(obs[-1], 0.15, rtol=1e-6)
   *_, info = env.step(np.zeros(8))
   assert info['target_velocity'] == 0.15
   assert np.isfinite(info['velocity']) and info['power'] >= 0
+  # A seeded reset starts the warm-up over.
+  assert env.reset(seed=0)[0][-1] == np.float32(0.1)
+
+
+def test_copies_given_target_schedule_kwargs_follow_the_global_schedule():
+  schedule = workers.TargetSchedule((0.05, 0.2, 0.15), warmup_episodes=4,
+                                    warmup_velocity=0.1)
+  n = 3
+  for i in range(n):
+    env = gym_env.SnakeGymEnv(task_kwargs={'episode_steps': 1,
+                                           **schedule.task_kwargs(i, n)})
+    targets = [env.reset()[1]['target_velocity'] for _ in range(5)]
+    assert targets == [schedule(j * n + i) for j in range(5)]
 
 
 def test_same_seed_same_trajectory():

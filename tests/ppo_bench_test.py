@@ -1,4 +1,11 @@
-"""Tests of `snake-suite bench-ppo` at toy sizes (the numbers are not tested)."""
+"""Tests of `snake-suite bench-ppo` at toy sizes: bounds every measurement
+meets (the speeds themselves are not tested)."""
+
+import math
+import os
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -26,13 +33,68 @@ def test_compare_training_runs_all_to_the_same_step_count():
   # Episodes of 8 steps: both sides have finished episodes to compare.
   assert result['ours']['final_return'] is not None
   assert result['sb3']['final_return'] is not None
+  cores = os.cpu_count() or 1
   for name in ('ours', 'sb3'):
-    assert result[name]['cpu_ms_per_step'] > 0
-  assert result['ratio_steps_per_s_vs_sb3'] > 0
+    r = result[name]
+    cpu_s = r['cpu_ms_per_step'] * r['steps'] / 1e3
+    # CPU time is real and cannot exceed wall time on every core (a unit
+    # slip or an absolute instead of a differential reading breaks this).
+    assert 0 < cpu_s <= r['seconds'] * cores + 0.05, (name, cpu_s)
+  # Both ran 32 steps: the speed ratio is the inverse ratio of the times.
+  assert result['ratio_steps_per_s_vs_sb3'] == pytest.approx(
+      result['sb3']['seconds'] / result['ours']['seconds'])
   table = ppo_speed.markdown([], result, config)
   assert '| sb3 |' in table and 'ours / sb3:' in table
 
 
-def test_cpu_seconds_reads_this_process():
-  import os
-  assert ppo_speed._cpu_seconds([os.getpid()]) > 0
+def _cpu_delta(pid: int, seconds: float) -> float:
+  before = ppo_speed._cpu_seconds([pid])
+  time.sleep(seconds)
+  return ppo_speed._cpu_seconds([pid]) - before
+
+
+def _burn(seconds: float) -> None:
+  end = time.process_time() + seconds
+  while time.process_time() < end:
+    pass
+
+
+def test_cpu_seconds_agrees_with_the_kernel_and_counts_only_its_pids():
+  tick = 2.0 / os.sysconf('SC_CLK_TCK')
+  _burn(0.2)  # some CPU time to read.
+  times = os.times()
+  mine = ppo_speed._cpu_seconds([os.getpid()])
+  assert mine == pytest.approx(times.user + times.system, abs=tick)
+  busy = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+  idle = subprocess.Popen(['sleep', '60'])
+  try:
+    time.sleep(0.3)  # past the interpreter's start-up.
+    assert _cpu_delta(busy.pid, 0.5) > 0.05  # even on a loaded machine.
+    assert _cpu_delta(idle.pid, 0.5) <= tick
+    both = ppo_speed._cpu_seconds([busy.pid, idle.pid])
+    assert both >= ppo_speed._cpu_seconds([idle.pid])
+  finally:
+    for child in (busy, idle):
+      child.kill()
+      child.wait()
+  # A process that has gone: no reading, not 0.
+  assert math.isnan(ppo_speed._cpu_seconds([busy.pid]))
+
+
+def test_clock_counts_worker_cpu_apart_from_the_learner():
+  busy = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+  try:
+    time.sleep(0.3)
+    clock = ppo_speed._Clock([busy.pid])
+    with clock:
+      time.sleep(0.4)  # the learner waits while its worker works.
+    with clock:  # pieces add up.
+      _burn(0.1)
+  finally:
+    busy.kill()
+    busy.wait()
+  assert clock.wall >= 0.5
+  # The single-threaded worker's CPU, and not the learner's: the learner
+  # has only its own 0.1 s of work, the worker up to a core the whole time.
+  assert 0.05 < clock.worker_cpu <= clock.wall + 0.05
+  assert 0.1 <= clock.learner_cpu < 0.3

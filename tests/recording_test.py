@@ -271,13 +271,41 @@ def test_episode_rejects_inconsistent_arrays(recorded):
     recording.read_rrd('/nonexistent/file.rrd')
 
 
-def test_benchmark_reports_both_sides(tmp_path):
-  result = recording.benchmark(steps=10, repeats=1, out_dir=tmp_path,
+def test_benchmark_times_the_episode_it_writes(tmp_path):
+  steps = 10
+  result = recording.benchmark(steps=steps, repeats=1, out_dir=tmp_path,
                                per_step_log=True)
-  for key in ('plain', 'capture', 'save', 'recorded', 'per_step_log'):
-    assert result[key] > 0, key
-  assert result['recorded'] == result['capture'] + result['save']
-  assert len(list(tmp_path.glob('*.rrd'))) == 2
+  assert result['steps'] == steps
+  for key in ('plain', 'capture', 'save', 'per_step_log', 'save_first'):
+    assert np.isfinite(result[key]) and result[key] > 0, key
+  # One repeat: its save is the first one, Rerun's start-up included.
+  assert result['save_first'] == result['save']
+  assert sorted(p.name for p in tmp_path.glob('*.rrd')) == [
+      'bench_0.rrd', 'bench_per_step_0.rrd']
+  # What was timed is the whole episode the benchmark claims: the wave
+  # policy's at 0.15 m/s, seed 0, run here directly, steps 1..10 in both
+  # files, whichever way they were logged.
+  env = suite.load('snake', 'track_velocity', task_kwargs=dict(
+      target_velocity=0.15, random=0, episode_steps=steps))
+  policy, timestep = recording._wave_policy(env), env.reset()
+  rewards = []
+  while not timestep.last():
+    timestep = env.step(policy(timestep))
+    rewards.append(timestep.reward)
+  columnar = recording.read_rrd(tmp_path / 'bench_0.rrd')
+  per_step = recording.read_rrd(tmp_path / 'bench_per_step_0.rrd')
+  for contents, path in ((columnar, 'summary/snake/reward'),
+                         (per_step, 'summary/snake/r')):
+    np.testing.assert_array_equal(contents.steps(path),
+                                  np.arange(1, steps + 1))
+    np.testing.assert_allclose(contents.column(path, 'Scalars:scalars'),
+                               rewards, rtol=1e-12)
+  assert np.ptp(rewards) > 0  # a moving snake, not a constant series.
+  # The per-step log sends the same poses: every body at steps 0..10.
+  np.testing.assert_allclose(
+      per_step.column('world/snake/module_4', 'Transform3D:translation'),
+      columnar.column('world/snake/module_4', 'Transform3D:translation'),
+      atol=1e-6)
 
 
 # --- The replay command ------------------------------------------------------

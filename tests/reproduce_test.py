@@ -68,3 +68,37 @@ def test_shipped_artefacts_belong_to_the_default_robot(monkeypatch):
   with pytest.raises(ValueError, match='shipped PPO policy was made on '
                      'another robot'):
     reproduce.check_shipped_model()
+
+
+def test_shipped_variants_are_listed_side_by_side():
+  from snake_suite.agents import ppo
+  from snake_suite.protocol.envelope import default_envelope
+  variants = reproduce.variant_table(default_envelope())
+  assert set(variants['variant']) == set(ppo.shipped_variants())
+  assert (variants['targets'] == 46).all()
+  row = variants.set_index('variant').loc['paper_schedule']
+  # The shipped default is the paper-schedule policy: its table is the one
+  # `evaluate pretrained` writes.
+  assert ppo.shipped_variants()['paper_schedule']['policy'] == (
+      ppo.PRETRAINED_POLICY)
+  assert 0 <= row['below_envelope'] <= 46
+  text = reproduce.format_variants(variants)
+  assert '`ten_targets`' in text and '`paper_schedule`' in text
+  for name in ppo.shipped_variants():
+    assert callable(ppo.load_variant(name))
+  with pytest.raises(ValueError, match='no shipped PPO variant'):
+    ppo.load_variant('nope')
+
+
+def test_shipped_variant_tables_match_a_fresh_evaluation():
+  """Spot check: the shipped tables are what `evaluate` measures now."""
+  from snake_suite.agents import ppo
+  from snake_suite.protocol import tables
+  from snake_suite.reporting import ppo_report
+  for name, entry in ppo.shipped_variants().items():
+    shipped = tables.read_shipped_table(entry['results'])
+    row = shipped.loc[(shipped['target_velocity_mps'] - 0.15).abs().idxmin()]
+    fresh = ppo_report.evaluate_policy(ppo.load_variant(name), name, [0.15],
+                                       workers=1)
+    for column in ('velocity_mps', 'power_w'):
+      assert fresh[column].iloc[0] == pytest.approx(row[column], rel=1e-9)

@@ -24,16 +24,19 @@ from snake_suite.agents.ppo.policy import (
     load_checkpoint,
     load_policy,
     load_pretrained,
+    load_variant,
     normalize_obs,
     ppo_update,
     pretrained_metadata,
     save_checkpoint,
+    shipped_variants,
 )
 
 __all__ = [
     'ACT_DIM', 'CHECKPOINT_FORMAT', 'OBS_DIM', 'PRETRAINED_CONFIG',
-    'PRETRAINED_POLICY', 'Agent', 'CheckpointError', 'PPOConfig', 'PPOPolicy', 'RunningMeanStd',
-    'compute_gae', 'explained_variance', 'export_policy', 'layer_init',
-    'load_checkpoint', 'load_policy', 'load_pretrained', 'normalize_obs',
-    'ppo_update', 'pretrained_metadata', 'save_checkpoint', 'train',
+    'PRETRAINED_POLICY', 'Agent', 'CheckpointError', 'PPOConfig',
+    'PPOPolicy', 'RunningMeanStd', 'compute_gae', 'explained_variance',
+    'export_policy', 'layer_init', 'load_checkpoint', 'load_policy',
+    'load_pretrained', 'load_variant', 'normalize_obs', 'ppo_update',
+    'pretrained_metadata', 'save_checkpoint', 'shipped_variants', 'train',
     'workers']

@@ -24,6 +24,7 @@ import json
 import math
 import os
 import pathlib
+import pickle
 from typing import Any, Callable
 
 import numpy as np
@@ -465,6 +466,16 @@ def load_checkpoint(path: str | os.PathLike,
   try:
     data = path.read_bytes()
     state = torch.load(io.BytesIO(data), weights_only=True)
+  except pickle.UnpicklingError as e:
+    # Never pass on torch's advice to retry with weights_only=False: the
+    # file holds Python objects, and loading it would run them.
+    text = str(e).partition('WeightsUnpickler error:')[2].strip()
+    detail = ' '.join(text.split('\n')[0].partition(' was not an allowed')[0]
+                      .split())
+    raise CheckpointError(f'{path}: refused: not a PPO checkpoint of this '
+                          f'project ({detail or "not loadable as weights"}); '
+                          'weights-only loading ran nothing in it. Delete or '
+                          'replace it.') from None
   except Exception as e:
     raise CheckpointError(f'{path}: not a readable PPO checkpoint '
                           f'({type(e).__name__}: {e}); delete or replace '
@@ -496,6 +507,12 @@ def checkpoint_dims(state: dict[str, Any], path) -> tuple[int, int]:
 def agent_from_state(state: dict[str, Any], path) -> Agent:
   """Builds the Agent of a loaded checkpoint; names `path` on mismatch."""
   agent = Agent(state['config'], *checkpoint_dims(state, path))
+  bad = [k for k, t in state['agent'].items() if torch.is_tensor(t)
+         and t.is_floating_point() and not torch.isfinite(t).all()]
+  if bad:
+    raise CheckpointError(f'{path}: non-finite weights in {bad[:3]} (a '
+                          'diverged run?); the policy would act NaN. Use an '
+                          'earlier checkpoint.')
   try:
     agent.load_state_dict(state['agent'])
   except (RuntimeError, KeyError) as e:
@@ -552,6 +569,10 @@ def load_policy(path: str | os.PathLike) -> PPOPolicy:
     obs_rms.load_state_dict(state['obs_rms'])
   except (KeyError, ValueError, AttributeError) as e:
     raise CheckpointError(f'{path}: bad observation normaliser ({e}).') from e
+  if not (np.all(np.isfinite(obs_rms.mean))
+          and np.all(np.isfinite(obs_rms.var))):
+    raise CheckpointError(f'{path}: non-finite observation normaliser (a '
+                          'diverged run?).')
   return PPOPolicy(agent_from_state(state, path), obs_rms, state['config'])
 
 
@@ -599,4 +620,32 @@ def load_pretrained() -> PPOPolicy:
         'installation; train one with `snake-suite train --out DIR` and '
         'load it with snake_suite.agents.ppo.load_policy(DIR/ppo_policy.pt).')
   with importlib.resources.as_file(resource) as path:
+    return load_policy(path)
+
+
+VARIANTS_FILE = 'ppo_variants.json'  # the shipped policies, by name.
+
+
+def shipped_variants() -> dict[str, dict[str, str]]:
+  """The shipped PPO policies: name -> policy file, training, results."""
+  from snake_suite.protocol import tables
+  try:
+    return tables.read_shipped_json(VARIANTS_FILE)
+  except FileNotFoundError:
+    return {}
+
+
+def load_variant(name: str) -> PPOPolicy:
+  """A shipped PPO variant by name (`shipped_variants()`).
+
+  Raises:
+    ValueError: Unknown name (the message lists the shipped ones).
+  """
+  from snake_suite.protocol import tables
+  variants = shipped_variants()
+  if name not in variants:
+    raise ValueError(f'no shipped PPO variant {name!r}; shipped: '
+                     f'{sorted(variants)}.')
+  with importlib.resources.as_file(tables.shipped(
+      variants[name]['policy'])) as path:
     return load_policy(path)

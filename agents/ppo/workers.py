@@ -11,8 +11,12 @@ Episodes never end early in the snake task, so every copy ends its episodes
 at the same step. Copy `i` of `n` numbers its `j`-th episode
 `first_episode + j * n + i`; `TargetSchedule` maps that global index to the
 episode's target velocity, so the paper's "iterate over the schedule, one
-value per episode" holds across all copies together and a rollout sees every
-target velocity at once.
+value per episode" (after its warm-up episodes) holds across all copies
+together and a rollout sees every target velocity at once. The task picks
+each target itself: `TargetSchedule.task_kwargs` gives copy `i` the
+warm-up length and the order of the schedule (task options `schedule`,
+`warmup_episodes`, `warmup_velocity`) under which its own episodes take
+those global targets; no observation is patched.
 
 `RolloutWorkers.state_dict` captures every copy exactly (MuJoCo state,
 random state, the task's and composer's counters, observation buffers), so
@@ -50,9 +54,18 @@ from snake_suite.tasks import snake
 START_METHOD = 'fork' if 'fork' in mp.get_all_start_methods() else 'spawn'
 
 
+# The task options `TargetSchedule.task_kwargs` sets; an `EnvSpec` used with
+# a schedule must leave them to it.
+SCHEDULE_KWARGS = ('target_velocity', 'schedule', 'schedule_mode',
+                   'warmup_episodes', 'warmup_velocity')
+
+
 @dataclasses.dataclass(frozen=True)
 class TargetSchedule:
   """Target velocity of an episode from its global index (the paper's 5.3).
+
+  Global episode `e` runs at `warmup_velocity` while `e < warmup_episodes`,
+  then at `schedule[e % len(schedule)]`.
 
   Attributes:
     schedule: Target velocities in m/s, iterated one per episode.
@@ -68,20 +81,35 @@ class TargetSchedule:
       return float(self.warmup_velocity)
     return float(self.schedule[episode % len(self.schedule)])
 
+  def task_kwargs(self, copy: int, num_envs: int,
+                  first_episode: int = 0) -> dict[str, Any]:
+    """Task options under which copy `copy` of `num_envs` follows the schedule.
 
-def reset_with_target(env, target_velocity: float):
-  """Resets a snake environment and sets this episode's target velocity.
+    The copy's `j`-th episode is global episode
+    `first_episode + j * num_envs + copy`. The task's own warm-up covers
+    those of its episodes that are global warm-up episodes, and its
+    schedule (cycled from its first value after the warm-up) lists the
+    global schedule's values in the order the copy meets them, so the task
+    alone picks `self(first_episode + j * num_envs + copy)`.
 
-  The reset observation is computed before the new target is set, so its
-  `target_velocity` entry is overwritten to match.
-
-  Returns:
-    The first `dm_env.TimeStep` of the episode.
-  """
-  timestep = env.reset()
-  env.task.set_target_velocity(target_velocity)
-  timestep.observation['target_velocity'] = np.array([target_velocity])
-  return timestep
+    Raises:
+      ValueError: copy not in [0, num_envs), or first_episode < 0.
+    """
+    if not 0 <= copy < num_envs or first_episode < 0:
+      raise ValueError(f'need 0 <= copy < num_envs and first_episode >= 0, '
+                       f'got {copy}, {num_envs} and {first_episode}.')
+    start = first_episode + copy  # global index of the copy's episode 0.
+    warmup = max(0, -(-(self.warmup_episodes - start) // num_envs))
+    # The copy's episodes `warmup + m` (m = 0, 1, ...) are global episodes
+    # start + (warmup + m) * num_envs; their schedule index repeats with
+    # period len(schedule) in m.
+    size = len(self.schedule)
+    schedule = tuple(
+        float(self.schedule[(start + (warmup + m) * num_envs) % size])
+        for m in range(size))
+    return {'schedule': schedule, 'schedule_mode': 'cycle',
+            'warmup_episodes': int(warmup),
+            'warmup_velocity': float(self.warmup_velocity)}
 
 
 # --- Exact state of an environment copy ---------------------------------------
@@ -96,6 +124,7 @@ def reset_with_target(env, target_velocity: float):
 # forces, mocap, userdata, plugin state.
 PHYSICS_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _PLAIN = (bool, int, float, str, type(None), np.ndarray, np.generic)
+_SCALARS = (bool, int, float, str, type(None), np.generic)
 
 
 def _plain_attributes(obj) -> dict[str, Any]:
@@ -103,16 +132,20 @@ def _plain_attributes(obj) -> dict[str, Any]:
 
   The task and composer keep what the next step reads in private attributes
   (the episode and its step, the target velocity, the last step's velocity
-  and power, whether the next step resets). Taking every plain attribute,
-  constants included, does not miss a counter added later; the objects
-  (entities, physics, observables) are rebuilt alike by any environment of
-  the same spec.
+  and power, whether the next step resets) and its schedule (the target
+  speeds, the warm-up). Taking every plain attribute, constants and tuples
+  of numbers or strings included, does not miss a counter added later; the
+  objects (entities, physics, observables) are rebuilt alike by any
+  environment of the same spec.
   """
   state = {}
   for name, value in vars(obj).items():
     if isinstance(value, np.ndarray) and value.dtype.kind in 'biuf':
       state[name] = value.copy()
     elif isinstance(value, _PLAIN) and not isinstance(value, np.ndarray):
+      state[name] = value
+    elif isinstance(value, tuple) and all(
+        isinstance(v, _SCALARS) for v in value):
       state[name] = value
   return state
 
@@ -123,6 +156,11 @@ def _restore_attributes(obj, state: dict[str, Any]) -> None:
       value = np.asarray(value)[()]  # a checkpoint holds it as a 0-d array.
     elif isinstance(value, np.ndarray):
       value = value.copy()
+    elif isinstance(value, tuple):
+      # A tuple of numbers or strings; a checkpoint holds a np.generic one
+      # as a 0-d array.
+      value = tuple(np.asarray(v)[()] if isinstance(v, np.ndarray) else v
+                    for v in value)
     setattr(obj, name, value)
 
 
@@ -238,8 +276,10 @@ class EnvSpec:
   task_name: str = 'track_velocity'
   task_kwargs: tuple[tuple[str, object], ...] = ()
 
-  def make(self, seed: int):
-    kwargs = dict(self.task_kwargs)
+  def make(self, seed: int, extra_kwargs: dict[str, Any] | None = None):
+    """An environment seeded `seed`, with `extra_kwargs` on top of the
+    spec's task_kwargs (a copy's schedule options)."""
+    kwargs = {**dict(self.task_kwargs), **(extra_kwargs or {})}
     kwargs['random'] = seed
     return suite.load(self.domain_name, self.task_name, task_kwargs=kwargs)
 
@@ -280,24 +320,27 @@ class StepBatch(NamedTuple):
 
 
 class _EnvGroup:
-  """Several environment copies stepped one after the other (one process)."""
+  """Several environment copies stepped one after the other (one process).
+
+  Copy `k` is copy `indices[k]` of all `num_envs`; with a target schedule
+  its task is built with that copy's `TargetSchedule.task_kwargs`, so it
+  picks each episode's target itself.
+  """
 
   def __init__(self, spec: EnvSpec, seeds: Sequence[int],
                indices: Sequence[int], num_envs: int, first_episode: int,
-               target_schedule: TargetSchedule):
-    self._envs = [spec.make(int(s)) for s in seeds]
+               target_schedule: TargetSchedule | None):
     self._indices = np.asarray(indices)
-    self._num_envs = num_envs
-    self._first_episode = first_episode
-    self._schedule = target_schedule
+    self._envs = [
+        spec.make(int(s), None if target_schedule is None else
+                  target_schedule.task_kwargs(int(i), num_envs,
+                                              first_episode))
+        for s, i in zip(seeds, self._indices)]
     self._episode_counts = np.zeros(len(self._envs), dtype=np.int64)
 
   def _reset(self, k: int) -> np.ndarray:
-    episode = (self._first_episode + self._episode_counts[k] * self._num_envs
-               + self._indices[k])
     self._episode_counts[k] += 1
-    timestep = reset_with_target(self._envs[k], self._schedule(int(episode)))
-    return snake.flatten_observation(timestep.observation)
+    return snake.flatten_observation(self._envs[k].reset().observation)
 
   def reset(self) -> np.ndarray:
     return np.stack([self._reset(k) for k in range(len(self._envs))])
@@ -333,7 +376,6 @@ class _EnvGroup:
     if len(state['envs']) != len(self._envs):
       raise ValueError(f"state of {len(state['envs'])} copies, this worker "
                        f'has {len(self._envs)}')
-    self._first_episode = int(state['first_episode'])
     self._episode_counts = np.array(state['episode_counts'], np.int64)
     for env, saved in zip(self._envs, state['envs']):
       restore_env_state(env, saved)
@@ -409,15 +451,27 @@ class RolloutWorkers:
       total is then `envs_per_worker`).
     seed: Base seed; copy `i` is seeded from (seed, first_episode, i).
     first_episode: Global index of the first episode (non-zero on resume).
-    target_schedule: Target velocity per global episode index.
+    target_schedule: Target velocity per global episode index, which each
+      copy's task follows (`TargetSchedule.task_kwargs`); None leaves the
+      targets to the spec's task_kwargs, each copy on its own.
+
+  Raises:
+    ValueError: A bad layout, or task_kwargs that set the target
+      (`SCHEDULE_KWARGS`) beside a target_schedule.
   """
 
   def __init__(self, spec: EnvSpec, num_workers: int, envs_per_worker: int,
                seed: int, first_episode: int = 0,
-               target_schedule: TargetSchedule = TargetSchedule()):
+               target_schedule: TargetSchedule | None = TargetSchedule()):
     if num_workers < 0 or envs_per_worker < 1:
       raise ValueError(f'need num_workers >= 0 and envs_per_worker >= 1, got '
                        f'{num_workers} and {envs_per_worker}.')
+    clash = sorted(set(dict(spec.task_kwargs)) & set(SCHEDULE_KWARGS))
+    if target_schedule is not None and clash:
+      raise ValueError(
+          f'task_kwargs {clash} set the target velocity, which the target '
+          'schedule sets (PPOConfig.schedule, warmup_episodes and '
+          'warmup_velocity); drop them, or pass target_schedule=None.')
     groups = max(num_workers, 1)
     self.num_envs = groups * envs_per_worker
     seeds = np.random.SeedSequence([seed, first_episode]).generate_state(
@@ -522,7 +576,6 @@ class RolloutWorkers:
           f'state of {layout[0]} copies in {layout[1]} groups; these '
           f'workers have {self.num_envs} in {max(len(self._remotes), 1)}')
     first_episode = int(state['first_episode'])
-    groups = [dict(g, first_episode=first_episode) for g in groups]
     if self._local:
       self._local.set_state(groups[0])
     else:

@@ -60,11 +60,19 @@ def measure(policy, steps: int, physics_timestep: float | None = None,
             skip: int = 100, **snake_constants) -> MotionStats:
   """Runs one episode of `policy` and measures it after `skip` steps.
 
-  `snake_constants` override `SnakeConfig` fields, to compare variants.
+  `snake_constants` override `SnakeConfig` fields, to compare variants;
+  `physics_timestep` None keeps the snake's own.
+
+  Raises:
+    ValueError: skip outside [0, steps).
   """
-  env = suite.load('snake', 'track_velocity', task_kwargs={
-      'target_velocity': 0.1, 'episode_steps': steps, 'random': 0,
-      'physics_timestep': physics_timestep, **snake_constants})
+  if not 0 <= skip < steps:
+    raise ValueError(f'skip must lie in [0, steps={steps}), got {skip}.')
+  task_kwargs = {'target_velocity': 0.1, 'episode_steps': steps, 'random': 0,
+                 **snake_constants}
+  if physics_timestep is not None:
+    task_kwargs['physics_timestep'] = physics_timestep
+  env = suite.load('snake', 'track_velocity', task_kwargs=task_kwargs)
   timestep = env.reset()
   physics = env.physics
   model, data = physics.model.ptr, physics.data.ptr
@@ -135,9 +143,11 @@ def run(steps: int = 600, n_gaits: int = 16, seed: int = 0,
       'bang-bang random': 1.5 * rng.choice([-1.0, 1.0], size=(steps, 8)),
   }
   rows = {}
+  skip = min(100, steps // 4)  # the start-up transient, at most 100 steps.
   for name, sequence in actions.items():
     for timestep in (dt, fine):
-      rows[(name, timestep)] = measure(replay(sequence), steps, timestep)
+      rows[(name, timestep)] = measure(replay(sequence), steps, timestep,
+                                       skip=skip)
   gaits = sample_table1_gaits(n_gaits, seed)
   speed = {timestep: [measure(gait.GaitEquation(*g), steps // 2, timestep,
                               skip=steps // 8).velocity for g in gaits]

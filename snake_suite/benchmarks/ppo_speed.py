@@ -97,8 +97,8 @@ def _make_sb3(config: ppo.PPOConfig, total_steps: int):
     # Copy i runs global episodes i, i + n, ... like RolloutWorkers.
     def thunk():
       env = gym_env.SnakeGymEnv(
-          task_kwargs={'episode_steps': config.episode_steps},
-          target_schedule=lambda j: schedule(j * n + i))
+          task_kwargs={'episode_steps': config.episode_steps,
+                       **schedule.task_kwargs(i, n)})
       return monitor.Monitor(env)
     return thunk
 

@@ -126,8 +126,36 @@ def main(argv: list[str] | None = None) -> int:
 def _describe(error: BaseException) -> str:
   """One line: the message, and the file an OSError is about."""
   if isinstance(error, OSError) and error.filename:
-    return f'{error.strerror or error}: {error.filename}'
+    import os
+    if (isinstance(error, FileExistsError) and
+        os.path.lexists(error.filename) and not os.path.isdir(
+            error.filename)):
+      # makedirs met a file where a folder of the path should be.
+      return f'{error.filename} is a file, where a folder is needed'
+    return f'{error.strerror or error}: {_destination(error.filename)}'
   return ' '.join((str(error) or type(error).__name__).split())
+
+
+def _destination(filename) -> str:
+  """The file the user named, where an OSError names its temporary file.
+
+  `fileio.atomic_path` writes `DIR/NAME` through `DIR/.NAME.XXXXXXXX.tmp`;
+  the user gave DIR/NAME (`--save`, `--out`), so that is the culprit.
+  """
+  import os
+  import re
+
+  from snake_suite.utils import fileio
+  path = os.fsdecode(filename) if isinstance(filename, (str, bytes,
+                                                        os.PathLike)) else (
+      str(filename))
+  folder, name = os.path.split(path)
+  match = re.fullmatch(r'\.(.+)\.[A-Za-z0-9_]{8}' + re.escape(
+      fileio.TMP_SUFFIX), name)
+  if not match:
+    return path
+  return (f'{os.path.join(folder, match.group(1))} (writing its temporary '
+          f'file {name})')
 
 
 if __name__ == '__main__':

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from typing import Callable
 
 
@@ -96,6 +97,45 @@ def json_object(text: str) -> dict:
   return value
 
 
+def _writable_place(text: str, path: str) -> None:
+  """Raises ArgumentTypeError unless `path` could be created or written."""
+  parent = path
+  while not os.path.lexists(parent):
+    parent = os.path.dirname(parent)
+  if not os.path.isdir(parent):
+    raise argparse.ArgumentTypeError(f'{text} lies under the file {parent}, '
+                                     'not a folder')
+  if not os.access(parent, os.W_OK | os.X_OK):
+    raise argparse.ArgumentTypeError(f'{text} cannot be written: {parent} is '
+                                     'not writable')
+
+
+def output_folder(text: str) -> str:
+  """A folder a command creates or writes into, checked before any work.
+
+  Refuses an empty path, a file, a path under a file and one whose nearest
+  existing folder is not writable; the folder itself is made later.
+  """
+  if not text.strip():
+    raise argparse.ArgumentTypeError('empty path')
+  path = os.path.abspath(text)
+  if os.path.exists(path) and not os.path.isdir(path):
+    raise argparse.ArgumentTypeError(f'{text} is a file, not a folder')
+  _writable_place(text, path)
+  return text
+
+
+def output_file(text: str) -> str:
+  """A file a command writes (or a path stem such as figure4's --out)."""
+  if not text.strip():
+    raise argparse.ArgumentTypeError('empty path')
+  path = os.path.abspath(text)
+  if os.path.isdir(path):
+    raise argparse.ArgumentTypeError(f'{text} is a folder, not a file')
+  _writable_place(text, os.path.dirname(path))
+  return text
+
+
 def add_task_arguments(parser: argparse.ArgumentParser) -> None:
   """--domain, --task and --task-kwargs: which environment a tool uses."""
   from snake_suite import suite
@@ -120,7 +160,8 @@ def add_search_arguments(parser: argparse.ArgumentParser) -> None:
   """What `grid-search` and `bayesopt` share: protocol and executor."""
   from snake_suite.agents import gait, gait_engine, search
   from snake_suite.protocol import evaluation
-  parser.add_argument('--out', required=True, help='output folder')
+  parser.add_argument('--out', required=True, type=output_folder,
+                      help='output folder')
   parser.add_argument('--steps', type=positive_int,
                       default=evaluation.EPISODE_STEPS,
                       help='control steps per evaluation')
@@ -140,3 +181,8 @@ def add_search_arguments(parser: argparse.ArgumentParser) -> None:
                       default=gait.DEFAULT_CONVENTION,
                       help="gait equation: the authors' code (default) or "
                            'the printed equation')
+  parser.add_argument('--task-kwargs', type=json_object, default={},
+                      metavar='JSON',
+                      help='task or snake constants of the searched robot, '
+                           'e.g. \'{"n_modules": 12}\' (the gait engine runs '
+                           'the velocity task)')

@@ -36,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
       n_guided=args.guided, objective=args.objective, steps=args.steps,
       skip=args.skip, seed=args.seed, nthread=args.threads,
       executor=args.executor, address=args.address,
-      progress=not args.no_progress, max_rounds=args.max_rounds)
+      task_kwargs=args.task_kwargs or None, progress=not args.no_progress,
+      max_rounds=args.max_rounds)
   if table is None:
     print(f'partial run saved in {args.out}; rerun the same command to '
           'resume.')

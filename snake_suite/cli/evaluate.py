@@ -24,7 +24,8 @@ from snake_suite.utils import fileio
 def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('controller', metavar='CONTROLLER',
                       help="a controller spec, or 'pretrained' / a PPO file")
-  parser.add_argument('--out', required=True, help='result folder')
+  parser.add_argument('--out', required=True, type=arguments.output_folder,
+                      help='result folder')
   parser.add_argument('--targets', type=arguments.positive_float_list,
                       default=None,
                       help='comma-separated target velocities (default: '
@@ -33,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--bayesopt', help='BO table (default: shipped)')
   parser.add_argument('--seed', type=int, default=0,
                       help='environment seed of the protocol')
+  arguments.add_task_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
               if known else None)
   targets = args.targets or ppo_report.TARGET_VELOCITIES
   table = ppo_report.evaluate_policy(policy, controller.spec, targets,
-                                     envelope, args.seed)
+                                     envelope, args.seed,
+                                     task=arguments.task_spec(args))
   evaluation.write_table(table, out / ppo_report.RESULTS_CSV)
   figures.save_figure(ppo_figures.figure3(table, grid, bayesopt),
                       str(out / 'figure3'))

@@ -15,7 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--bayesopt', help='BO table (default: shipped)')
   parser.add_argument('--bins', type=arguments.positive_int,
                       default=DEFAULT_BINS)
-  parser.add_argument('--out', default='docs/figure4',
+  parser.add_argument('--out', default='docs/figure4', type=arguments.output_file,
                       help='output path without extension')
 
 

@@ -34,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
       args.out, values=values, convention=args.convention, steps=args.steps,
       skip=args.skip, seed=args.seed, chunk_size=args.chunk_size,
       nthread=args.threads, executor=args.executor, address=args.address,
-      progress=not args.no_progress, max_chunks=args.max_chunks)
+      task_kwargs=args.task_kwargs or None, progress=not args.no_progress,
+      max_chunks=args.max_chunks)
   if table is None:
     print(f'partial run saved in {args.out}; rerun the same command to '
           'resume.')

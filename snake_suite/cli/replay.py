@@ -55,10 +55,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   rr.script_add_args(parser)
   parser.add_argument('--spawn', action='store_true',
                       help='open the Rerun viewer (needs a display)')
-  parser.add_argument('--video', metavar='FILE.mp4',
+  parser.add_argument('--video', metavar='FILE.mp4', type=arguments.output_file,
                       help='render from a tracking camera (needs OpenGL, '
                            'imageio)')
-  parser.add_argument('--montage', metavar='FILE.png',
+  parser.add_argument('--montage', metavar='FILE.png', type=arguments.output_file,
                       help="the paper's Figure 2: frames every 150 ms at two "
                            'target velocities')
   parser.add_argument('--montage-velocities', default=(0.05, 0.25),

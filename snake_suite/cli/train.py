@@ -80,7 +80,8 @@ def config_from_args(args: argparse.Namespace):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.description = ("Train PPO on snake/track_velocity with the paper's "
                         'schedule. Rerun with the same --out to resume.')
-  parser.add_argument('--out', required=True, help='run folder')
+  parser.add_argument('--out', required=True, type=arguments.output_folder,
+                      help='run folder')
   parser.add_argument('--quiet', action='store_true', help='no progress bar')
   add_config_arguments(parser)
 

@@ -35,7 +35,10 @@ import dataclasses
 import hashlib
 import os
 import re
-from typing import Callable, Iterable, Mapping
+import tarfile
+import zipfile
+import zlib
+from typing import Callable, Iterable, Mapping, Sequence
 
 import dm_env
 import numpy as np
@@ -51,11 +54,12 @@ __all__ = ['EPISODE_STEPS', 'SKIP_STEPS', 'profile_columns', 'table_joints',
     'METRIC_COLUMNS', 'RESULT_COLUMNS', 'ProtocolConstants',
     'protocol_constants', 'check_protocol', 'make_environment',
     'model_fingerprint', 'summarise', 'EvalResult', 'evaluate',
-    'record_actions', 'results_table', 'write_table', 'read_table']
+    'record_actions', 'results_table', 'write_table', 'read_table',
+    'RESULTS_REQUIRED', 'check_results_table']
 
 EPISODE_STEPS = 1000  # the paper's test run.
 SKIP_STEPS = 200  # steps of acceleration left out.
-DOMAIN, TASK = 'snake', 'track_velocity'
+DOMAIN, TASK = suite.DEFAULT_DOMAIN, suite.DEFAULT_TASK
 
 
 def profile_columns(n_joints: int) -> tuple[str, ...]:
@@ -156,10 +160,15 @@ def check_protocol(steps: int, skip: int) -> None:
 
 def make_environment(target_velocity: float | None = None, steps: int =
                      EPISODE_STEPS, seed: int = 0,
-                     task_kwargs: Mapping | None = None) -> dm_env.Environment:
-  """The protocol's environment: the default task, `steps` long.
+                     task_kwargs: Mapping | None = None,
+                     domain: str = DOMAIN, task: str = TASK
+                     ) -> dm_env.Environment:
+  """The protocol's environment: a snake task (the paper's by default),
+  `steps` long.
 
   Both engines build their model here, so they simulate the same robot.
+  Any registered task whose kwargs take `episode_steps` and
+  `target_velocity` (every snake task does) runs the protocol.
   """
   kwargs = dict(task_kwargs or {})
   kwargs.setdefault('episode_steps', steps)
@@ -170,7 +179,7 @@ def make_environment(target_velocity: float | None = None, steps: int =
   if target_velocity is not None:
     kwargs['target_velocity'] = target_velocity
   kwargs['random'] = seed
-  return suite.load(DOMAIN, TASK, task_kwargs=kwargs)
+  return suite.load(domain, task, task_kwargs=kwargs)
 
 
 def model_fingerprint(env) -> str:
@@ -276,7 +285,8 @@ def _nan_figures(n_joints: int) -> dict[str, np.ndarray]:
 
 def evaluate(policy: Policy, target_velocity: float | None = None,
              steps: int = EPISODE_STEPS, skip: int = SKIP_STEPS,
-             seed: int = 0, task_kwargs: Mapping | None = None) -> EvalResult:
+             seed: int = 0, task_kwargs: Mapping | None = None,
+             domain: str = DOMAIN, task: str = TASK) -> EvalResult:
   """Runs the shared protocol: one episode of the default task.
 
   Args:
@@ -287,6 +297,7 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
     skip: Leading steps left out of the figures.
     seed: Seed of the environment.
     task_kwargs: Further task or snake constants (see `suite.load`).
+    domain, task: The registered task (`snake-suite list`).
 
   Returns:
     An `EvalResult` with one power-profile entry per joint of the snake
@@ -297,7 +308,8 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
     ValueError: Invalid steps/skip or task arguments, or a bad action.
   """
   check_protocol(steps, skip)
-  env = make_environment(target_velocity, steps, seed, task_kwargs)
+  env = make_environment(target_velocity, steps, seed, task_kwargs, domain,
+                         task)
   task = env.task
   constants = protocol_constants(env)
   velocity = np.zeros(steps)
@@ -377,6 +389,149 @@ def write_table(table: pd.DataFrame, path: str | os.PathLike) -> None:
     table.to_csv(tmp, index=False, compression=compression)
 
 
-def read_table(path_or_buffer) -> pd.DataFrame:
-  """Reads a table written by `write_table` (floats exactly)."""
-  return pd.read_csv(path_or_buffer, compression='infer')
+# The columns a results table needs to be of any use (figures, envelopes,
+# replays); callers that need more (a BO table's `study`) ask for them.
+RESULTS_REQUIRED = ('velocity_mps', 'power_w')
+# Columns that hold numbers wherever a table has them: the figures, the
+# protocol's settings, the gait parameters and the searches' bookkeeping.
+_NUMERIC_COLUMNS = ('target_velocity_mps', 'steps', 'skip', 'seed',
+                    'grid_index', 'omega', 'y', 'amplitude_deg', 'lambda_deg',
+                    'band', 'trial', 'objective_value')
+# What a damaged file raises while it is decompressed or parsed (pandas'
+# parser errors and undecodable bytes are ValueErrors, a bad gzip header
+# an OSError, a truncated gzip stream an EOFError).
+_UNREADABLE = (OSError, EOFError, ValueError, zlib.error, zipfile.BadZipFile,
+               tarfile.TarError)
+try:
+  import lzma
+  _UNREADABLE += (lzma.LZMAError,)
+except ImportError:  # Python built without lzma: pandas cannot read .xz.
+  pass
+_MISSING_FILE = (FileNotFoundError, IsADirectoryError, NotADirectoryError,
+                 PermissionError)
+
+
+def _source(path_or_buffer) -> str:
+  """How messages name a table: its path, else the buffer's name."""
+  if isinstance(path_or_buffer, (str, os.PathLike)):
+    return os.fspath(path_or_buffer)
+  return str(getattr(path_or_buffer, 'name', 'the table'))
+
+
+def read_table(path_or_buffer, required: Sequence[str] | None = None, *,
+               kind: str = 'results table') -> pd.DataFrame:
+  """Reads a table written by `write_table` (floats exactly).
+
+  A good file reads exactly as `pd.read_csv` reads it. With `required`,
+  the table is validated on load: a damaged file raises a ValueError that
+  names it instead of a zlib, gzip or pandas error, and the table must be
+  a usable results table (`check_results_table`). Without, the file is
+  only read, with pandas' own errors (the resumable searches check their
+  chunk files themselves, `search.chunk_problem`).
+
+  Args:
+    path_or_buffer: A CSV file (gzip etc. inferred from the name) or buffer.
+    required: Columns the table must have (`RESULTS_REQUIRED` at least,
+      for anything drawn or compared); None only reads it.
+    kind: What the table is, for the messages ('BO table').
+
+  Raises:
+    FileNotFoundError, IsADirectoryError, PermissionError: As `open`.
+    ValueError: With `required`: the file is empty, truncated, not CSV or
+      badly compressed, or not a usable results table. The message names
+      it (and the column).
+  """
+  if required is None:
+    return pd.read_csv(path_or_buffer, compression='infer')
+  source = _source(path_or_buffer)
+  try:
+    table = pd.read_csv(path_or_buffer, compression='infer')
+  except _MISSING_FILE:
+    raise
+  except pd.errors.EmptyDataError:
+    raise ValueError(f'{source} is empty (not even a header row): it is not '
+                     f'a {kind}; regenerate it or restore a copy.') from None
+  except _UNREADABLE as e:
+    reason = ' '.join((str(e) or type(e).__name__).split())
+    raise ValueError(f'{source} is not a readable {kind} '
+                     f'({type(e).__name__}: {reason}); the file is truncated '
+                     'or corrupt: regenerate it or restore a copy.') from e
+  return check_results_table(table, source, required, kind=kind)
+
+
+def _first_bad(column: pd.Series, ok: np.ndarray) -> str:
+  """'VALUE in row N' for the first row where `ok` is False (1-based)."""
+  i = int(np.flatnonzero(~ok)[0])
+  return f'{column.iloc[i]!r} in row {i + 1}'
+
+
+def check_results_table(table: pd.DataFrame, source: str = 'the table',
+                        required: Sequence[str] = RESULTS_REQUIRED, *,
+                        kind: str = 'results table') -> pd.DataFrame:
+  """Checks that `table` is a results table a baseline can be drawn from.
+
+  It must have rows and the `required` columns; its number columns (the
+  figures, protocol settings and gait parameters it has) must hold numbers
+  and `diverged` True or False; and at least one row that did not diverge
+  must have finite velocity_mps and power_w. (A few NaN rows are results:
+  sets that stood still; a table of nothing else is damage or a failed run.)
+
+  Args:
+    table: As read by `read_table`.
+    source: Its file, for the messages.
+    required: Columns it must have.
+    kind: What it is, for the messages ('BO table').
+
+  Returns:
+    `table`, unchanged.
+
+  Raises:
+    ValueError: The first problem found, naming `source` and the column.
+  """
+  if not len(table):
+    raise ValueError(f'{source} has a header but no rows: it is not a usable '
+                     f'{kind} (an interrupted or emptied file?); regenerate '
+                     'it or restore a copy.')
+  missing = [c for c in required if c not in table.columns]
+  if missing:
+    raise ValueError(f'{source} lacks the column'
+                     f'{"s" if len(missing) > 1 else ""} '
+                     f'{", ".join(missing)}: it is not a {kind}.')
+  numeric = (*metric_columns(table_joints(table.columns)), *_NUMERIC_COLUMNS)
+  for name in dict.fromkeys(numeric):
+    if name not in table.columns:
+      continue
+    column = table[name]
+    if pd.api.types.is_bool_dtype(column):
+      raise ValueError(f'{source}: column {name} holds True/False, not '
+                       f'numbers: it is not a {kind}.')
+    ok = (pd.to_numeric(column, errors='coerce').notna() |
+          column.isna()).to_numpy(bool)
+    if not ok.all():
+      raise ValueError(f'{source}: column {name} holds non-numbers '
+                       f'({_first_bad(column, ok)}); the file is damaged or '
+                       f'not a {kind}.')
+  diverged = np.zeros(len(table), bool)
+  if 'diverged' in table.columns:
+    column = table['diverged']
+    ok = np.ones(len(table), bool) if pd.api.types.is_bool_dtype(
+        column) else np.array([
+            isinstance(v, (bool, np.bool_)) or
+            (isinstance(v, (int, float, np.number)) and v in (0, 1))
+            for v in column.tolist()], bool)
+    if not ok.all():
+      raise ValueError(f'{source}: column diverged must be True or False in '
+                       f'every row, found {_first_bad(column, ok)} (a row cut '
+                       'short?); the file is damaged.')
+    diverged = column.astype(bool).to_numpy()
+  if all(c in table.columns for c in RESULTS_REQUIRED):
+    figures = [pd.to_numeric(table[c]).to_numpy(np.float64)
+               for c in RESULTS_REQUIRED]
+    finite = np.logical_and.reduce([np.isfinite(f) for f in figures])
+    if not (finite & ~diverged).any():
+      raise ValueError(
+          f'{source} has no finite rows: {" and ".join(RESULTS_REQUIRED)} '
+          f'are NaN or infinite in every one of its {len(table)} rows that '
+          f'did not diverge ({int(diverged.sum())} diverged), so it cannot '
+          f'serve as a {kind}; regenerate it.')
+  return table

@@ -22,7 +22,7 @@ import pandas as pd
 import snake_suite
 from snake_suite.protocol import evaluation
 
-__all__ = ['PACKAGE_FOLDER', 'TABLES', 'METADATA', 'shipped',
+__all__ = ['PACKAGE_FOLDER', 'TABLES', 'REQUIRED', 'METADATA', 'shipped',
     'read_shipped_table', 'read_shipped_json', 'load_baseline_table',
     'table_or_shipped', 'baseline_metadata', 'export']
 
@@ -33,6 +33,14 @@ TABLES = {
     'bayesopt_best': 'bayesopt_best.csv',  # the best set per omega.
 }
 METADATA = 'baselines_meta.json'
+# The columns each kind of table must have: every results table the figures
+# and envelopes need; a BO table also its studies and objective, from
+# which the best set per study is picked.
+_BO_REQUIRED = evaluation.RESULTS_REQUIRED + ('study', 'objective_value')
+REQUIRED = {'grid': evaluation.RESULTS_REQUIRED, 'bayesopt': _BO_REQUIRED,
+            'bayesopt_best': _BO_REQUIRED}
+_KINDS = {'grid': 'grid-search table', 'bayesopt': 'BO table',
+          'bayesopt_best': 'BO table'}
 
 
 def shipped(name: str):
@@ -41,17 +49,20 @@ def shipped(name: str):
                                                             name)
 
 
-def read_shipped_table(name: str) -> pd.DataFrame:
+def read_shipped_table(name: str, required: tuple[str, ...] =
+                       evaluation.RESULTS_REQUIRED,
+                       kind: str = 'results table') -> pd.DataFrame:
   """A shipped results table, validated like any other (`read_table`).
 
   Raises:
     FileNotFoundError: The package was installed without it.
+    ValueError: It is damaged (the message names it).
   """
   with importlib.resources.as_file(shipped(name)) as path:
     if not path.exists():
       raise FileNotFoundError(f'{path} is missing: it was not shipped with '
                               'this installation.')
-    return evaluation.read_table(path)
+    return evaluation.read_table(path, required, kind=kind)
 
 
 def read_shipped_json(name: str) -> dict:
@@ -70,28 +81,38 @@ def load_baseline_table(name: str) -> pd.DataFrame:
     name: 'grid', 'bayesopt' or 'bayesopt_best'.
 
   Raises:
-    ValueError: Unknown name.
+    ValueError: Unknown name, or a damaged table.
     FileNotFoundError: The package was installed without its tables.
   """
   if name not in TABLES:
     raise ValueError(f'Unknown baseline table {name!r}; valid: '
                      f'{sorted(TABLES)}.')
-  return read_shipped_table(TABLES[name])
+  return read_shipped_table(TABLES[name], REQUIRED[name], _KINDS[name])
 
 
 def table_or_shipped(path: str | os.PathLike | None, name: str
                      ) -> pd.DataFrame:
   """The table at `path`, or the shipped baseline `name` if path is None.
 
+  Either is validated as a table of its kind (`evaluation.read_table`
+  with `REQUIRED[name]`): a damaged, empty or all-NaN file is refused by
+  name rather than drawn as an empty baseline.
+
   Raises:
     FileNotFoundError: `path` does not exist (it is never silently
       replaced by the shipped table).
+    ValueError: Unknown name; the table is unreadable, has no rows, lacks
+      a column of its kind, holds text in a number column or has no
+      finite row (the message names the file and the column).
   """
+  if name not in TABLES:
+    raise ValueError(f'Unknown baseline table {name!r}; valid: '
+                     f'{sorted(TABLES)}.')
   if path is None:
     return load_baseline_table(name)
   if not os.path.isfile(path):
     raise FileNotFoundError(f'No results table at {path}.')
-  return evaluation.read_table(path)
+  return evaluation.read_table(path, REQUIRED[name], kind=_KINDS[name])
 
 
 def baseline_metadata() -> dict:
@@ -126,9 +147,13 @@ def export(grid_dir: str, bayesopt_dir: str, grid_command: str,
   package_dir = package_dir or os.path.join(
       os.path.dirname(os.path.abspath(__file__)), PACKAGE_FOLDER)
   os.makedirs(package_dir, exist_ok=True)
-  grid = evaluation.read_table(os.path.join(grid_dir, 'grid_results.csv'))
+  grid = evaluation.read_table(os.path.join(grid_dir, 'grid_results.csv'),
+                               REQUIRED['grid'], kind=_KINDS['grid'])
   evaluation.write_table(grid, os.path.join(package_dir, TABLES['grid']))
   for name in ('bayesopt', 'bayesopt_best'):
+    # Checked first: a damaged table is never shipped.
+    evaluation.read_table(os.path.join(bayesopt_dir, TABLES[name]),
+                          REQUIRED[name], kind=_KINDS[name])
     shutil.copyfile(os.path.join(bayesopt_dir, TABLES[name]),
                     os.path.join(package_dir, TABLES[name]))
   meta = {

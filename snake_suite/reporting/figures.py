@@ -50,6 +50,21 @@ ENVELOPE_STYLE = dict(label='lower envelope (grid)', color='navy', lw=1.5,
                       marker='o', ms=3.5)
 
 
+# What Figure 4 reads of a BO table: each study's best evaluation.
+BAYESOPT_COLUMNS = (VELOCITY, POWER, 'study', 'objective_value')
+
+
+def require_columns(table: pd.DataFrame, columns: Sequence[str],
+                    what: str) -> None:
+  """Raises ValueError naming the `columns` that `table` lacks."""
+  missing = [c for c in columns if c not in table.columns]
+  if missing:
+    raise ValueError(f'{what} lacks the column'
+                     f'{"s" if len(missing) > 1 else ""} {", ".join(missing)}'
+                     f' (it has {", ".join(map(str, table.columns)) or "none"}'
+                     ').')
+
+
 # --- Drawing -----------------------------------------------------------------
 
 def new_figure(size=FIGURE_SIZE):
@@ -87,7 +102,14 @@ def figure4(grid: pd.DataFrame, bayesopt: pd.DataFrame | None = None,
     power_limit_w: Upper power limit of the axis; default: twice the
       envelope's highest point, so that the efficient region is readable
       (the grid's most wasteful sets lie far above).
+
+  Raises:
+    ValueError: A table lacks a column the figure needs (the message names
+      it; `tables.table_or_shipped` also names the file).
   """
+  require_columns(grid, (VELOCITY, POWER), 'the grid table')
+  if bayesopt is not None:
+    require_columns(bayesopt, BAYESOPT_COLUMNS, 'the BO table')
   fig, ax = new_figure()
   envelope = lower_envelope(grid, bins)
   scatter_power_velocity(ax, grid, **GRID_STYLE)

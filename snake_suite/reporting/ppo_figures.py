@@ -78,8 +78,13 @@ def most_efficient_at(table: pd.DataFrame, velocity: float,
 
 
 def profile(row: pd.Series) -> np.ndarray:
-  """The per-joint power profile of a table row, head joint first, W."""
-  columns = [c for c in evaluation.PROFILE_COLUMNS if c in row.index]
+  """The per-joint power profile of a table row, head joint first, W.
+
+  One value per joint of the snake the row's table holds
+  (`evaluation.table_joints`), whatever its size.
+  """
+  columns = [c for c in evaluation.profile_columns(
+      evaluation.table_joints(row.index)) if c in row.index]
   return row[columns].to_numpy(dtype=float)
 
 

@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 import tqdm
 
+from snake_suite import suite
 from snake_suite.protocol import evaluation
 from snake_suite.protocol.envelope import envelope_power_at
 
@@ -45,6 +46,10 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
   """Grid and BO tables: from the paths given, else the shipped ones.
 
   A shipped table that is missing gives None; a path given must exist.
+  Both are validated on load (`tables.table_or_shipped`): a damaged,
+  empty or all-NaN table, or a BO table without its `study` and
+  `objective_value` columns, raises ValueError naming the file rather
+  than leaving the figures without a baseline.
   """
   from snake_suite.protocol import tables
   found = []
@@ -59,12 +64,14 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
 
 
 def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
-                  name: str) -> dict:
+                  name: str, task: suite.TaskSpec) -> dict:
   """One target's row; a module-level function so that workers can run it."""
   import torch
   torch.set_num_threads(1)  # the same arithmetic in every process.
   result = evaluation.evaluate(policy, target_velocity=float(target),
-                               steps=steps, skip=skip, seed=seed)
+                               steps=steps, skip=skip, seed=seed,
+                               task_kwargs=task.task_kwargs,
+                               domain=task.domain, task=task.task)
   return result.as_row(controller=name)
 
 
@@ -74,7 +81,8 @@ def evaluate_policy(policy, name: str,
                     seed: int = 0, steps: int = evaluation.EPISODE_STEPS,
                     skip: int = evaluation.SKIP_STEPS,
                     progress: bool = False,
-                    workers: int = DEFAULT_WORKERS) -> pd.DataFrame:
+                    workers: int = DEFAULT_WORKERS,
+                    task: suite.TaskSpec | None = None) -> pd.DataFrame:
   """The protocol at every target, as a result table with tracking columns.
 
   The targets' episodes are independent, so `workers` processes share them
@@ -83,7 +91,8 @@ def evaluate_policy(policy, name: str,
   """
   if not isinstance(workers, int) or workers < 1:
     raise ValueError(f'workers must be an integer >= 1, got {workers!r}.')
-  jobs = [(policy, float(t), steps, skip, seed, name) for t in targets]
+  task = task or suite.TaskSpec()
+  jobs = [(policy, float(t), steps, skip, seed, name, task) for t in targets]
   bar = tqdm.tqdm(total=len(jobs), desc='evaluation', unit='target',
                   disable=not progress)
   if workers == 1 or len(jobs) < 2:

@@ -38,13 +38,14 @@ import tqdm
 from snake_suite.protocol import evaluation
 from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
 from snake_suite.reporting import figures
-from snake_suite.utils import locks
+from snake_suite.utils import fileio, locks
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
 HEADLINE_VELOCITY = 0.15  # m/s
 RECORD_VELOCITIES = (0.05, 0.25)  # m/s, the paper's Figure 2 speeds.
 DEFAULT_OUT = 'snake_report'
 COMPARISON_CSV = 'comparison.csv'
+VARIANTS_FILE = 'ppo_variants.json'  # shipped PPO variants, in pretrained/.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -357,10 +358,62 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
               f'{_cpu_count()} cores, Python {platform.python_version()}',
       steps=budget.steps, skip=budget.skip, seed=seed,
       provenance=artefacts.provenance)
-  (out / 'summary.json').write_text(json.dumps(_jsonable(summary), indent=2)
-                                    + '\n')
-  (out / 'report.md').write_text(_markdown(summary, comparison, measured))
+  variants = variant_table(envelope)
+  summary['ppo_variants'] = variants.to_dict('records')
+  fileio.write_text(out / 'summary.json',
+                    json.dumps(_jsonable(summary), indent=2) + '\n')
+  fileio.write_text(out / 'report.md',
+                    _markdown(summary, comparison, measured, variants))
   return summary
+
+
+def variant_table(envelope: pd.DataFrame) -> pd.DataFrame:
+  """The shipped PPO variants side by side, from their shipped evaluations.
+
+  Each variant's 46-target table was measured by `snake-suite evaluate` (the
+  command is in `pretrained/ppo_variants.json`); its power is compared here
+  with this report's envelope, so every row uses the same baseline.
+  """
+  from snake_suite.protocol import tables
+  try:
+    catalogue = tables.read_shipped_json(VARIANTS_FILE)
+  except FileNotFoundError:
+    return pd.DataFrame()
+  rows = []
+  for name, entry in catalogue.items():
+    table = tables.read_shipped_table(entry['results'])
+    ratio = table['power_w'] / envelope_power_at(
+        table['velocity_mps'].to_numpy(), envelope)
+    error = (table['velocity_mps'] - table['target_velocity_mps']).abs()
+    at = (table['target_velocity_mps'] - HEADLINE_VELOCITY).abs().idxmin()
+    rows.append({
+        'variant': name, 'training': entry['training'],
+        'targets': len(table),
+        'below_envelope': int((ratio < 1).sum()),
+        'max_velocity_error_mps': float(error.max()),
+        'within_0_01_mps': int((error <= 0.01).sum()),
+        'power_ratio_at_0_15': float(ratio.loc[at]),
+        'failing_targets_mps': ' '.join(
+            f'{v:g}' for v in table.loc[~(ratio < 1),
+                                        'target_velocity_mps']),
+        'command': entry['command']})
+  return pd.DataFrame(rows)
+
+
+def format_variants(variants: pd.DataFrame) -> str:
+  """The variants as a Markdown table."""
+  if not len(variants):
+    return '(no PPO variants shipped)'
+  lines = ['| variant | training | below envelope | max tracking error (m/s) '
+           '| P / envelope at 0.15 m/s | targets at or above envelope |',
+           '|---|---|---|---|---|---|']
+  for r in variants.to_dict('records'):
+    lines.append(f"| `{r['variant']}` | {r['training']} | "
+                 f"{r['below_envelope']} / {r['targets']} | "
+                 f"{r['max_velocity_error_mps']:.4f} | "
+                 f"{r['power_ratio_at_0_15']:.2f} | "
+                 f"{r['failing_targets_mps'] or 'none'} |")
+  return '\n'.join(lines)
 
 
 def _cpu_count() -> int:
@@ -369,7 +422,8 @@ def _cpu_count() -> int:
       else os.cpu_count() or 1
 
 
-def _markdown(summary: dict, comparison: pd.DataFrame, measured) -> str:
+def _markdown(summary: dict, comparison: pd.DataFrame, measured,
+              variants: pd.DataFrame) -> str:
   from snake_suite.reporting import claims
   low, high = summary['paper_saving_pct']
   return f"""# snake_suite: reproduction of Bing et al. (IJCAI 2019)
@@ -394,6 +448,15 @@ compared targets; its largest tracking error is
 ## The paper's claims
 
 {claims.format_table(measured)}
+
+## PPO variants
+
+The shipped policy is `ppo:pretrained`; the others ship beside it
+(`snake_suite/pretrained/`), each evaluated at the 46 targets by the
+command in `ppo_variants.json` and compared here with this report's
+envelope.
+
+{format_variants(variants)}
 
 ## Figure 3: power against velocity
 

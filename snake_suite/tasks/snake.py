@@ -117,7 +117,9 @@ class TrackVelocity(composer.Task):
                physics_timestep: float | None = None,
                control_timestep: float = CONTROL_TIMESTEP,
                phi_dot_max: float | None = None,
-               power_scale_w: float | None = None):
+               power_scale_w: float | None = None,
+               warmup_episodes: int = 0,
+               warmup_velocity: float = 0.1):
     """Builds the task.
 
     Args:
@@ -141,6 +143,12 @@ class TrackVelocity(composer.Task):
         under 1 % over the gaits' 5-100 W and barely shapes a policy; a
         scale near the gaits' power makes it act. None (default) is the
         paper's reward. Reported P_hat and every metric are unchanged.
+      warmup_episodes: The task's first this many episodes (counted from
+        its construction) use `warmup_velocity` instead of their own target;
+        the later ones take `target_velocity`, or the schedule from its
+        first value (in 'cycle' mode). The paper's PPO protocol: 100
+        episodes at 0.10 m/s. 0 (default): no warm-up.
+      warmup_velocity: Target speed of the warm-up episodes, m/s.
 
     Raises:
       ValueError: For any invalid argument, naming it.
@@ -158,6 +166,12 @@ class TrackVelocity(composer.Task):
     if not isinstance(episode_steps, (int, np.integer)) or episode_steps < 1:
       raise ValueError(f'episode_steps must be an integer >= 1, got '
                        f'{episode_steps!r}.')
+    if (not isinstance(warmup_episodes, (int, np.integer))
+        or isinstance(warmup_episodes, (bool, np.bool_))
+        or warmup_episodes < 0):
+      raise ValueError(f'warmup_episodes must be an integer >= 0, got '
+                       f'{warmup_episodes!r}.')
+    _check_speed('warmup_velocity', warmup_velocity)
 
     self._snake = snake or robot.Snake()
     cfg = self._snake.config
@@ -186,9 +200,14 @@ class TrackVelocity(composer.Task):
                        f'{power_scale_w!r}.')
     self._power_scale_w = (None if power_scale_w is None
                            else float(power_scale_w))
+    self._warmup_episodes = int(warmup_episodes)
+    self._warmup_velocity = float(warmup_velocity)
     self._episode = 0
-    self._target = float(target_velocity if target_velocity is not None
-                         else schedule[0])
+    if self._warmup_episodes:
+      self._target = self._warmup_velocity
+    else:
+      self._target = float(target_velocity if target_velocity is not None
+                           else schedule[0])
 
     self.set_timesteps(control_timestep=control_timestep,
                        physics_timestep=physics_timestep)
@@ -309,14 +328,40 @@ class TrackVelocity(composer.Task):
     self._joint_power = np.zeros(self._n_joints)
     self._target_point = np.array([kinematics.TARGET_DISTANCE, 0.0])
 
+  @property
+  def warmup_episodes(self) -> int:
+    """Episodes at `warmup_velocity` before the task's own targets."""
+    return self._warmup_episodes
+
+  @property
+  def warmup_velocity(self) -> float:
+    """Target speed of the warm-up episodes, m/s."""
+    return self._warmup_velocity
+
+  @property
+  def episode(self) -> int:
+    """Episodes started so far (the one in progress included)."""
+    return self._episode
+
   def initialize_episode(self, physics, random_state):
-    """Straight snake at rest at the origin, heading +x; picks v_t."""
-    if self._fixed_target is None:
+    """Straight snake at rest at the origin, heading +x; picks v_t.
+
+    The first `warmup_episodes` episodes take `warmup_velocity`; then a
+    fixed `target_velocity` holds (a `set_target_velocity` carries over
+    into the next episodes), or the schedule picks one per episode, in
+    'cycle' mode from its first value on.
+    """
+    warmup = self._warmup_episodes
+    if self._episode < warmup:
+      self._target = self._warmup_velocity
+    elif self._fixed_target is None:
       if self._schedule_mode == 'cycle':
-        index = self._episode % len(self._schedule)
+        index = (self._episode - warmup) % len(self._schedule)
       else:
         index = random_state.randint(len(self._schedule))
       self._target = self._schedule[index]
+    elif self._episode == warmup > 0:  # the warm-up is over.
+      self._target = float(self._fixed_target)
     self._episode += 1
     physics.bind(self._snake.joints).qpos = 0.0
     physics.bind(self._snake.wheel_joints).qpos = 0.0

@@ -32,8 +32,11 @@ def atomic_path(path: str | os.PathLike) -> Iterator[pathlib.Path]:
   """
   path = pathlib.Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix=TMP_SUFFIX,
-                             dir=path.parent)
+  try:
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix=TMP_SUFFIX,
+                               dir=path.parent)
+  except OSError as e:  # name the destination, not the temporary file.
+    raise type(e)(e.errno, e.strerror, str(path)) from e
   os.close(fd)
   tmp = pathlib.Path(tmp)
   try:

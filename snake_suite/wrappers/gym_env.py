@@ -11,11 +11,16 @@ float32 in an unbounded Box; actions are the 8 servo targets in a
 `truncated=True, terminated=False`, so Gymnasium libraries bootstrap it as
 they should; LAST with discount 0 would be `terminated=True`. `info` holds
 the step's `velocity` (m/s), `power` (W) and `target_velocity` (m/s).
+
+The task picks each episode's target itself, from its task_kwargs
+(`target_velocity`, or `schedule` with `warmup_episodes` and
+`warmup_velocity`); copy `i` of `n` vectorised copies follows PPO's global
+schedule with `task_kwargs=ppo.workers.TargetSchedule().task_kwargs(i, n)`.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -40,25 +45,20 @@ class SnakeGymEnv(gym.Env):
     domain_name: Suite domain.
     task_name: Suite task.
     task_kwargs: Task keyword arguments (without 'random': `reset(seed=)`
-      seeds the environment).
-    target_schedule: Optional `episode_index -> target velocity` applied at
-      each reset (e.g. `ppo.workers.TargetSchedule`), overriding the
-      task's own per-episode choice.
+      seeds the environment), the target schedule and its warm-up
+      included.
   """
 
   metadata = {'render_modes': []}
 
   def __init__(self, domain_name: str = 'snake',
                task_name: str = 'track_velocity',
-               task_kwargs: dict[str, Any] | None = None,
-               target_schedule: Callable[[int], float] | None = None):
+               task_kwargs: dict[str, Any] | None = None):
     self._domain_name, self._task_name = domain_name, task_name
     self._task_kwargs = dict(task_kwargs or {})
     if 'random' in self._task_kwargs:
       raise ValueError("pass the seed to reset(seed=...), not task_kwargs"
                        "['random'].")
-    self._target_schedule = target_schedule
-    self._episode = 0
     self._env = self._make(seed=None)
     spec = self._env.action_spec()
     bound = lambda x: np.broadcast_to(x, spec.shape).astype(np.float32)
@@ -83,20 +83,22 @@ class SnakeGymEnv(gym.Env):
 
   def reset(self, *, seed: int | None = None,
             options: dict[str, Any] | None = None):
+    """Starts an episode at the task's target for it.
+
+    `options={'target_velocity': v}` commands v instead for this episode
+    (the task's `set_target_velocity`); the task's schedule goes on.
+    """
     super().reset(seed=seed)
     if seed is not None:
       # A seeded reset starts over: fresh random state and schedule position.
       self._env.close()
       self._env = self._make(seed)
-      self._episode = 0
     timestep = self._env.reset()
     target = (options or {}).get('target_velocity')
-    if target is None and self._target_schedule is not None:
-      target = self._target_schedule(self._episode)
     if target is not None:
       self._env.task.set_target_velocity(target)
+      # The reset observation was taken at the task's own target.
       timestep.observation['target_velocity'] = np.array([target])
-    self._episode += 1
     return self._flat(timestep), {
         'target_velocity': self._env.task.target_velocity}
 
