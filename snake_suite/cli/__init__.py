@@ -37,7 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                            'of the grid search and BO'),
     'model-check': ('model_check', 'timestep convergence, wheel slip and '
                                    "ground contact; or the authors' check"),
-    'bench': ('bench', 'speed benchmarks: env, grid, ppo, record'),
+    'bench': ('bench', 'speed benchmarks: env, grid, ppo, record, vector'),
 }
 
 REPORT_LINE = ('This is a bug in snake_suite; please report it with the '

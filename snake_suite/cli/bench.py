@@ -4,7 +4,9 @@
 * `grid`: the batched gait engine at 1 and 2 threads against a bare
   `mujoco.rollout` of the same sets;
 * `ppo`: PPO training throughput, in-house against Stable-Baselines3;
-* `record`: an episode with and without Rerun recording.
+* `record`: an episode with and without Rerun recording;
+* `vector`: the vectorised env (`wrappers.vector`) at 1 and 2 threads
+  against the same copies stepped one after another.
 
 Each prints its ratios with the load average: absolute times on a shared
 machine are noisy, ratios measured in one run are not.
@@ -63,6 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   record.add_argument('--per-step-log', action='store_true',
                       help='also time one rr.log call per entity and step')
   record.set_defaults(bench_func=_record)
+
+  vector = benches.add_parser('vector', help='the vectorised env: 1 vs 2 '
+                              'threads vs sequential single envs')
+  vector.add_argument('--num-envs', type=arguments.positive_int, default=16)
+  vector.add_argument('--steps', type=arguments.positive_int, default=200)
+  vector.set_defaults(bench_func=_vector)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -128,4 +136,10 @@ def _record(args: argparse.Namespace) -> int:
   print(f'overhead: {result["overhead_percent"]:+.1f} % wall clock, '
         f'{result["cpu_overhead_percent"]:+.1f} % process CPU time '
         '(budget: +20 %)')
+  return 0
+
+
+def _vector(args: argparse.Namespace) -> int:
+  from snake_suite.benchmarks import vector_speed
+  print(vector_speed.bench_vector(args.num_envs, args.steps).format())
   return 0

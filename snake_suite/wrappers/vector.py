@@ -1,0 +1,445 @@
+"""N copies of a registered task, stepped together: physics in C threads.
+
+    from snake_suite.wrappers import vector
+    venv = vector.make('snake', 'track_velocity', num_envs=16,
+                       task_kwargs={'target_velocity': 0.15}, seed=0)
+    batch = venv.reset()
+    batch = venv.step(actions)  # actions: (16, 8)
+    venv.close()
+
+Copy `i` is a real `suite.load(domain, task, task_kwargs={...,
+'random': seed_i})` environment, so its task, reward, power integration and
+observations are exactly the single environment's: for the same seed and
+actions the copy's trajectory equals a single env's (tests/vector_test.py).
+The speed comes from the physics: one control step of a copy is split, as
+`SnakeEnvironment.step` runs it, into
+  (a) the task's `before_step` and the observation updater's preparation,
+      in Python, copy by copy;
+  (b) the physics substeps (`TrackVelocity.run_substeps`, a loop of
+      `mujoco.mj_step` calls, which release the GIL) of all copies in a
+      `concurrent.futures.ThreadPoolExecutor` of `nthread` threads;
+  (c) the task's `after_step`, the observation, reward and discount, in
+      Python, copy by copy.
+A copy whose environment does not take its fast loop (a substep hook,
+RK4; `SnakeEnvironment.uses_fast_loop`) runs its whole `env.step` in the
+pool instead; `mode='step'` does that for every copy (the simpler first
+version; `benchmarks/vector_speed.py` compares both).
+
+Auto-reset, the Gymnasium/SB3 way: when copy i's step ends its episode, the
+returned batch reports step_type[i] = LAST with that step's reward and
+discount, `final_observation[i]` holds the LAST observation, and the copy
+has already been reset: `observation[i]` is the first observation of its
+next episode, the one the next action acts on. (A single dm_env would
+instead return LAST, then FIRST from the next `step`, ignoring its action;
+the vector env skips that empty step.) Where step_type is not LAST,
+`final_observation` equals `observation`.
+
+Divergence: a copy whose physics diverges (MuJoCo flags a bad state; the
+single env raises `SimulationDivergedError`), or whose observation holds a
+NaN or inf, raises `VectorDivergedError` naming the copy indices (the
+vector env must then be `reset()`), or with on_divergence='reset' ends that
+copy's episode (LAST, reward 0, discount 0, `diverged[i]` True), resets it
+and carries on; `observation[i]` and `final_observation[i]` then both hold
+the new episode's first observation, since the diverged state means
+nothing. A NaN observation is never returned.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+from typing import Any, NamedTuple, Sequence
+
+import dm_env
+import numpy as np
+from dm_control.rl import control
+
+from snake_suite import suite
+from snake_suite.tasks import snake
+
+__all__ = ['MODES', 'ON_DIVERGENCE', 'VectorStep', 'VectorDivergedError',
+    'VectorEnv', 'make', 'flatten_observations']
+
+MODES = ('split', 'step')
+ON_DIVERGENCE = ('raise', 'reset')
+
+FIRST = int(dm_env.StepType.FIRST)
+MID = int(dm_env.StepType.MID)
+LAST = int(dm_env.StepType.LAST)
+
+
+class VectorStep(NamedTuple):
+  """One batched step; leading axis N (the copies) everywhere.
+
+  Attributes:
+    step_type: (N,) int dm_env StepType values (0 FIRST, 1 MID, 2 LAST).
+    reward: (N,) float64; 0 at FIRST (the reset batch).
+    discount: (N,) float64; 1 at FIRST.
+    observation: dict of (N, ...) arrays in the env's observation_spec key
+      order, `snake.OBSERVATION_KEYS` first: what the next action acts on.
+    final_observation: dict like `observation`: the LAST observation where
+      step_type is LAST, `observation` elsewhere.
+    diverged: (N,) bool: the copy diverged this step and was reset
+      (on_divergence='reset' only).
+  """
+  step_type: np.ndarray
+  reward: np.ndarray
+  discount: np.ndarray
+  observation: dict
+  final_observation: dict
+  diverged: np.ndarray
+
+  def first(self) -> np.ndarray:
+    return self.step_type == FIRST
+
+  def mid(self) -> np.ndarray:
+    return self.step_type == MID
+
+  def last(self) -> np.ndarray:
+    return self.step_type == LAST
+
+
+class VectorDivergedError(control.PhysicsError):
+  """Some copies diverged; `copies` holds their indices. A PhysicsError."""
+
+  def __init__(self, message: str, copies: Sequence[int]):
+    super().__init__(message)
+    self.copies = tuple(int(i) for i in copies)
+
+
+def flatten_observations(observation: dict) -> np.ndarray:
+  """(N, 26): a batched observation in `snake.OBSERVATION_KEYS` order."""
+  return np.concatenate(
+      [np.asarray(observation[k]).reshape(len(observation[k]), -1)
+       for k in snake.OBSERVATION_KEYS], axis=1)
+
+
+def _is_int(value) -> bool:
+  return (isinstance(value, (int, np.integer))
+          and not isinstance(value, (bool, np.bool_)))
+
+
+def _seeds_of(seed, num_envs: int) -> list[int]:
+  """Copy i's seed: seed + i for an int, seed[i] for a sequence."""
+  if _is_int(seed):
+    return [int(seed) + i for i in range(num_envs)]
+  if isinstance(seed, (str, bytes)) or not isinstance(
+      seed, (Sequence, np.ndarray)):
+    raise ValueError(f'seed must be an int or a sequence of {num_envs} ints, '
+                     f'got {seed!r}.')
+  seeds = list(seed)
+  if len(seeds) != num_envs:
+    raise ValueError(f'seed must hold num_envs = {num_envs} seeds, got '
+                     f'{len(seeds)}.')
+  if not all(_is_int(s) and s >= 0 for s in seeds):
+    raise ValueError(f'seed entries must be ints >= 0, got {seeds!r}.')
+  return [int(s) for s in seeds]
+
+
+def make(domain: str, task: str, num_envs: int,
+         task_kwargs: dict[str, Any] | None = None,
+         seed: int | Sequence[int] = 0, nthread: int = 2,
+         on_divergence: str = 'raise', mode: str = 'split',
+         environment_kwargs: dict[str, Any] | None = None) -> 'VectorEnv':
+  """`num_envs` copies of `suite.load(domain, task, ...)`, stepped together.
+
+  Args:
+    domain: Suite domain, e.g. 'snake'.
+    task: Task of the domain, e.g. 'track_velocity'.
+    num_envs: Number of copies N >= 1.
+    task_kwargs: The task's keyword arguments (without 'random': `seed`
+      seeds the copies), the same for every copy.
+    seed: An int (copy i gets seed + i) or a sequence of N ints.
+    nthread: Threads stepping the physics (at most num_envs are used); 1
+      steps it in the calling thread, without a pool.
+    on_divergence: 'raise' (VectorDivergedError naming the copies) or
+      'reset' (the copy's episode ends and it resets).
+    mode: 'split' (only the physics substeps in threads) or 'step' (each
+      copy's whole `env.step` in threads).
+    environment_kwargs: `composer.Environment` arguments of every copy.
+
+  Raises:
+    ValueError: A bad argument, named; an unknown domain, task or task kwarg.
+  """
+  if not _is_int(num_envs) or num_envs < 1:
+    raise ValueError(f'num_envs must be an integer >= 1, got {num_envs!r}.')
+  if not _is_int(nthread) or nthread < 1:
+    raise ValueError(f'nthread must be an integer >= 1, got {nthread!r}.')
+  if on_divergence not in ON_DIVERGENCE:
+    raise ValueError(f'on_divergence must be one of {ON_DIVERGENCE}, got '
+                     f'{on_divergence!r}.')
+  if mode not in MODES:
+    raise ValueError(f'mode must be one of {MODES}, got {mode!r}.')
+  task_kwargs = dict(task_kwargs or {})
+  if 'random' in task_kwargs:
+    raise ValueError("pass the seeds as seed=..., not task_kwargs['random'].")
+  seeds = _seeds_of(seed, int(num_envs))
+  envs = []
+  try:
+    for s in seeds:
+      envs.append(suite.load(domain, task,
+                             task_kwargs={**task_kwargs, 'random': s},
+                             environment_kwargs=environment_kwargs))
+  except Exception:
+    for env in envs:
+      env.close()
+    raise
+  return VectorEnv(envs, nthread=int(nthread), on_divergence=on_divergence,
+                   mode=mode)
+
+
+class VectorEnv:
+  """Steps N environments together (see the module docstring); use `make`.
+
+  Args:
+    envs: The copies: `SnakeEnvironment`s with equal specs (`make` builds
+      them; they belong to the VectorEnv, which closes them).
+    nthread, on_divergence, mode: As `make`'s.
+  """
+
+  def __init__(self, envs: Sequence[dm_env.Environment], nthread: int = 2,
+               on_divergence: str = 'raise', mode: str = 'split'):
+    if not envs:
+      raise ValueError('envs must hold at least one environment.')
+    self._envs = list(envs)
+    self._n = len(self._envs)
+    self._on_divergence = on_divergence
+    self._mode = mode
+    spec = self._envs[0].observation_spec()
+    first = [k for k in snake.OBSERVATION_KEYS if k in spec]
+    self._keys = tuple(first + [k for k in spec if k not in first])
+    self._obs_spec = {k: spec[k] for k in self._keys}
+    self._action_spec = self._envs[0].action_spec()
+    self._nthread = min(int(nthread), self._n)
+    self._pool = (concurrent.futures.ThreadPoolExecutor(
+        self._nthread, thread_name_prefix='snake-vector')
+        if self._nthread > 1 else None)
+    # Copies split as evenly as possible into one chunk per thread.
+    self._chunks = [c.tolist() for c in np.array_split(
+        np.arange(self._n), self._nthread) if len(c)]
+    self._needs_reset = True
+    self._closed = False
+
+  # --- What agents read ----------------------------------------------------
+
+  @property
+  def num_envs(self) -> int:
+    return self._n
+
+  @property
+  def envs(self) -> tuple[dm_env.Environment, ...]:
+    """The copies (read them; stepping one by hand desynchronises it)."""
+    return tuple(self._envs)
+
+  @property
+  def nthread(self) -> int:
+    return self._nthread
+
+  @property
+  def mode(self) -> str:
+    return self._mode
+
+  @property
+  def closed(self) -> bool:
+    return self._closed
+
+  def observation_spec(self) -> dict:
+    """One copy's observation spec, in the batch's key order."""
+    return dict(self._obs_spec)
+
+  def action_spec(self):
+    """One copy's action spec; `step` takes (N, *shape)."""
+    return self._action_spec
+
+  # --- Stepping ------------------------------------------------------------
+
+  def _new_obs(self) -> dict:
+    return {k: np.empty((self._n,) + tuple(s.shape), s.dtype)
+            for k, s in self._obs_spec.items()}
+
+  def _write(self, batch: dict, i: int, observation) -> bool:
+    """Writes copy i's observation; whether it is all finite."""
+    finite = True
+    for k in self._keys:
+      value = np.asarray(observation[k])
+      batch[k][i] = value.reshape(batch[k].shape[1:])
+      if value.dtype.kind in 'fc' and not np.isfinite(value).all():
+        finite = False
+    return finite
+
+  def _check_open(self) -> None:
+    if self._closed:
+      raise RuntimeError('this VectorEnv is closed.')
+
+  def reset(self) -> VectorStep:
+    """Resets every copy; a batch of FIRST steps (reward 0, discount 1)."""
+    self._check_open()
+    observation = self._new_obs()
+    for i, env in enumerate(self._envs):
+      if not self._write(observation, i, env.reset().observation):
+        raise VectorDivergedError(
+            f'copy {i} returned a non-finite observation at reset.', [i])
+    self._needs_reset = False
+    n = self._n
+    return VectorStep(
+        np.full(n, FIRST, np.int32), np.zeros(n), np.ones(n), observation,
+        {k: v.copy() for k, v in observation.items()}, np.zeros(n, bool))
+
+  def _check_actions(self, actions) -> np.ndarray:
+    shape = (self._n,) + tuple(self._action_spec.shape)
+    array = np.asarray(actions)
+    if array.dtype.kind not in 'biuf':
+      raise ValueError(f'actions must be real numbers, got dtype '
+                       f'{array.dtype}.')
+    array = array.astype(np.float64)
+    if array.shape != shape:
+      raise ValueError(f'actions must have shape {shape}, got {array.shape}.')
+    finite = np.isfinite(array).reshape(self._n, -1).all(axis=1)
+    if not finite.all():
+      raise ValueError(f'actions of copies {np.flatnonzero(~finite).tolist()} '
+                       'have non-finite entries; no copy was stepped.')
+    return array
+
+  def _map(self, function) -> None:
+    """function(chunk) for every chunk of copies, in the pool if any."""
+    if self._pool is None:
+      for chunk in self._chunks:
+        function(chunk)
+      return
+    for future in [self._pool.submit(function, c) for c in self._chunks]:
+      future.result()
+
+  def step(self, actions) -> VectorStep:
+    """Steps every copy with its row of `actions`, shape (N, *action shape).
+
+    Returns:
+      The batch; copies whose episode ended are already reset (see the
+      module docstring).
+
+    Raises:
+      ValueError: Bad actions (no copy is stepped).
+      VectorDivergedError: A copy diverged, with on_divergence='raise'.
+      RuntimeError: Closed, or not reset (first step, or after a
+        VectorDivergedError).
+    """
+    self._check_open()
+    if self._needs_reset:
+      raise RuntimeError('call reset() before step() (first step, or after '
+                         'a VectorDivergedError).')
+    actions = self._check_actions(actions)
+    n = self._n
+    errors: list[BaseException | None] = [None] * n
+    timesteps: list[dm_env.TimeStep | None] = [None] * n
+    envs = self._envs
+    if self._mode == 'split':
+      fast = [getattr(env, 'uses_fast_loop', False)
+              and not env._reset_next_step for env in envs]
+    else:
+      fast = [False] * n
+    # (a) before_step, in Python.
+    for i, env in enumerate(envs):
+      if fast[i]:
+        env._hooks.before_step(env.physics, actions[i], env.random_state)
+        env._observation_updater.prepare_for_next_control_step()
+
+    # (b) the physics, in threads.
+    def run(chunk):
+      for i in chunk:
+        env = envs[i]
+        try:
+          if fast[i]:
+            env._task.run_substeps(env._physics, env._n_sub_steps)
+          else:
+            timesteps[i] = env.step(actions[i])
+        except control.PhysicsError as e:
+          errors[i] = e
+
+    self._map(run)
+    # (c) after_step, observation and reward, in Python.
+    step_type = np.full(n, MID, np.int32)
+    reward, discount = np.zeros(n), np.ones(n)
+    diverged = np.zeros(n, bool)
+    observation, final = self._new_obs(), self._new_obs()
+    for i, env in enumerate(envs):
+      if errors[i] is not None:
+        env._reset_next_step = True
+        diverged[i] = True
+        continue
+      if fast[i]:
+        timesteps[i] = _finish_fast_step(env)
+      timestep = timesteps[i]
+      if not self._write(final, i, timestep.observation):
+        diverged[i] = True
+        env._reset_next_step = True
+        errors[i] = ValueError('a non-finite observation')
+        continue
+      reward[i] = timestep.reward
+      discount[i] = timestep.discount
+      if timestep.last():
+        step_type[i] = LAST
+    if diverged.any():
+      copies = np.flatnonzero(diverged).tolist()
+      if self._on_divergence == 'raise':
+        self._needs_reset = True
+        details = '; '.join(f'copy {i}: {errors[i]}' for i in copies)
+        raise VectorDivergedError(
+            f'copies {copies} of {n} diverged ({details}); call reset(), '
+            "or make(..., on_divergence='reset').", copies)
+      step_type[diverged] = LAST
+      reward[diverged] = 0.0
+      discount[diverged] = 0.0
+    for i, env in enumerate(envs):
+      if step_type[i] == LAST:
+        first = env.reset().observation
+        if not self._write(observation, i, first):
+          self._needs_reset = True
+          raise VectorDivergedError(
+              f'copy {i} returned a non-finite observation at reset.', [i])
+        if diverged[i]:
+          for k in self._keys:
+            final[k][i] = observation[k][i]
+      else:
+        for k in self._keys:
+          observation[k][i] = final[k][i]
+    return VectorStep(step_type, reward, discount, observation, final,
+                      diverged)
+
+  # --- Lifetime ------------------------------------------------------------
+
+  def close(self) -> None:
+    """Shuts the thread pool down and closes the copies; idempotent."""
+    if self._closed:
+      return
+    self._closed = True
+    if self._pool is not None:
+      self._pool.shutdown(wait=True)
+    for env in self._envs:
+      env.close()
+
+  def __enter__(self) -> 'VectorEnv':
+    return self
+
+  def __exit__(self, *exc_info) -> None:
+    self.close()
+
+
+def _finish_fast_step(env) -> dm_env.TimeStep:
+  """Part (c) of `SnakeEnvironment.step`'s fast path, after the substeps.
+
+  Mirrors that method line for line (tasks/snake.py), so the copy's step is
+  the single env's.
+  """
+  task, physics, random_state = env._task, env.physics, env.random_state
+  updater = env._observation_updater
+  for _ in range(env._n_sub_steps - 1):
+    updater.update()
+  env._hooks.after_step(physics, random_state)
+  updater.update()
+  reward = task.get_reward(physics)
+  discount = task.get_discount(physics)
+  last = task.should_terminate_episode(physics) or env._at_time_limit()
+  observation = updater.get_observation()
+  if last:
+    env._reset_next_step = True
+    return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount,
+                           observation)
+  return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, observation)
