@@ -98,8 +98,8 @@ def test_ppo_trains_on_eleven_joints(tmp_path):
   result = evaluation.evaluate(policy, target_velocity=0.1, steps=STEPS,
                                skip=SKIP, task_kwargs=TASK_KWARGS)
   assert len(result.power_profile_w) == JOINTS
-  weights = torch.load(tmp_path / ppo.train.CHECKPOINT,
-                       weights_only=True)['agent']
+  path = tmp_path / ppo.train.CHECKPOINT
+  weights = torch.load(path, weights_only=True)['agent']
   assert weights['actor_logstd'].shape == (1, JOINTS)
 
 

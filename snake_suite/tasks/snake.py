@@ -748,25 +748,39 @@ class SnakeEnvironment(composer.Environment):
     if self._reset_next_step:
       self._reset_next_step = False
       return self.reset()
-    task, physics, random_state = self._task, self.physics, self.random_state
-    n_sub_steps = self._n_sub_steps
-    updater = self._observation_updater
-    self._hooks.before_step(physics, action, random_state)
-    updater.prepare_for_next_control_step()
+    self.begin_fast_step(action)
     diverged = False
     try:
-      task.run_substeps(self._physics, n_sub_steps)
+      self.run_fast_substeps()
     except control.PhysicsError as e:
       if self._raise_on_physics_error:
         self._reset_next_step = True
         raise _diverged_error(str(e)) from e
       logging.warning('%s; the episode ends.', e)
       diverged = True
+    return self.finish_fast_step(diverged)
+
+  # The fast step in three parts, so that `wrappers.vector` can run the
+  # middle one (the physics, GIL released) for many copies in threads.
+
+  def begin_fast_step(self, action) -> None:
+    """Part 1 of a fast step: the task's before_step, in Python."""
+    self._hooks.before_step(self.physics, action, self.random_state)
+    self._observation_updater.prepare_for_next_control_step()
+
+  def run_fast_substeps(self) -> None:
+    """Part 2: the physics substeps (raises control.PhysicsError)."""
+    self._task.run_substeps(self._physics, self._n_sub_steps)
+
+  def finish_fast_step(self, diverged: bool = False) -> dm_env.TimeStep:
+    """Part 3: after_step, reward, discount and the observation."""
+    task, physics = self._task, self.physics
+    updater = self._observation_updater
     # The updater counts physics steps: its schedule needs one call per
     # substep, though only the last one computes observations.
-    for _ in range(n_sub_steps - 1):
+    for _ in range(self._n_sub_steps - 1):
       updater.update()
-    self._hooks.after_step(physics, random_state)
+    self._hooks.after_step(physics, self.random_state)
     updater.update()
     if diverged:
       reward, discount, last = 0.0, 0.0, True

@@ -338,8 +338,7 @@ class VectorEnv:
     # (a) before_step, in Python.
     for i, env in enumerate(envs):
       if fast[i]:
-        env._hooks.before_step(env.physics, actions[i], env.random_state)
-        env._observation_updater.prepare_for_next_control_step()
+        env.begin_fast_step(actions[i])
 
     # (b) the physics, in threads.
     def run(chunk):
@@ -347,7 +346,7 @@ class VectorEnv:
         env = envs[i]
         try:
           if fast[i]:
-            env._task.run_substeps(env._physics, env._n_sub_steps)
+            env.run_fast_substeps()
           else:
             timesteps[i] = env.step(actions[i])
         except control.PhysicsError as e:
@@ -365,7 +364,7 @@ class VectorEnv:
         diverged[i] = True
         continue
       if fast[i]:
-        timesteps[i] = _finish_fast_step(env)
+        timesteps[i] = env.finish_fast_step()
       timestep = timesteps[i]
       if not self._write(final, i, timestep.observation):
         diverged[i] = True
@@ -420,26 +419,3 @@ class VectorEnv:
 
   def __exit__(self, *exc_info) -> None:
     self.close()
-
-
-def _finish_fast_step(env) -> dm_env.TimeStep:
-  """Part (c) of `SnakeEnvironment.step`'s fast path, after the substeps.
-
-  Mirrors that method line for line (tasks/snake.py), so the copy's step is
-  the single env's.
-  """
-  task, physics, random_state = env._task, env.physics, env.random_state
-  updater = env._observation_updater
-  for _ in range(env._n_sub_steps - 1):
-    updater.update()
-  env._hooks.after_step(physics, random_state)
-  updater.update()
-  reward = task.get_reward(physics)
-  discount = task.get_discount(physics)
-  last = task.should_terminate_episode(physics) or env._at_time_limit()
-  observation = updater.get_observation()
-  if last:
-    env._reset_next_step = True
-    return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount,
-                           observation)
-  return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, observation)
