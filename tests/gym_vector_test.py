@@ -42,9 +42,13 @@ def _assert_rows_equal(got, want):
       assert data_equivalence(a, b, exact=True), (t, a, b)
 
 
+SAME, NEXT = AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP
+
+
 @pytest.fixture(scope='module')
 def envs():
-  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=KWARGS, seed=0)
+  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=KWARGS, seed=0,
+                                      autoreset_mode=SAME)
   yield envs
   envs.close()
 
@@ -59,7 +63,12 @@ def test_spaces_are_the_single_envs_batched(envs):
   assert envs.action_space.shape == (N, 8)
   np.testing.assert_array_equal(envs.action_space.low, -1.5)
   np.testing.assert_array_equal(envs.action_space.high, 1.5)
-  assert envs.metadata['autoreset_mode'] == AutoresetMode.SAME_STEP
+  assert envs.metadata['autoreset_mode'] == SAME
+  default = gym_vector.SnakeGymVectorEnv(1, task_kwargs=KWARGS)
+  # Gymnasium's default mode, and the fast step.
+  assert default.metadata['autoreset_mode'] == NEXT
+  assert default.vector_env.mode == 'batched'
+  default.close()
   obs, infos = envs.reset(seed=0)
   assert envs.observation_space.contains(obs)
   np.testing.assert_array_equal(infos['_target_velocity'], True)
@@ -80,10 +89,11 @@ def test_equals_sync_vector_env_of_single_gym_envs(task_kwargs, options):
   actions = _actions()
   reference = SyncVectorEnv(
       [lambda: gym_env.SnakeGymEnv(task_kwargs=task_kwargs)] * N,
-      autoreset_mode=AutoresetMode.SAME_STEP)
+      autoreset_mode=SAME)
   want = _run(reference, 5, actions, options)
   reference.close()
-  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=task_kwargs)
+  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=task_kwargs,
+                                      autoreset_mode=SAME)
   got = _run(envs, 5, actions, options)
   envs.close()
   _assert_rows_equal(got, want)
@@ -125,7 +135,8 @@ def _targets(rows):
 
 
 def test_seeded_resets_repeat_and_seeds_differ():
-  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=RANDOM, seed=0)
+  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=RANDOM, seed=0,
+                                      autoreset_mode=SAME)
   actions = _actions(steps=STEPS, seed=2)
   first = _run(envs, 3, actions)
   second = _run(envs, 3, actions)
@@ -203,3 +214,100 @@ def test_step_before_reset_and_after_close_raise():
   assert envs.closed and envs.vector_env.closed
   with pytest.raises(RuntimeError, match='closed'):
     envs.reset()
+
+
+@pytest.mark.parametrize('mode', ['batched', 'split'])
+def test_next_step_equals_sync_vector_env_next_step(mode):
+  """NEXT_STEP: the step after an end returns the first observation with
+  reward 0, ignoring its action, exactly as SyncVectorEnv over SnakeGymEnv."""
+  actions = _actions()
+  reference = SyncVectorEnv(
+      [lambda: gym_env.SnakeGymEnv(task_kwargs=RANDOM)] * N,
+      autoreset_mode=NEXT)
+  want = _run(reference, 5, actions)
+  reference.close()
+  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=RANDOM, mode=mode)
+  got = _run(envs, 5, actions)
+  envs.close()
+  _assert_rows_equal(got, want)
+  truncations = np.array([row[3] for row in got[1:]])
+  assert truncations[EPISODE - 1].all() and not truncations[EPISODE].any()
+  assert (got[EPISODE + 1][1] == 0).all()  # the reset step's reward.
+
+
+def test_next_step_copies_ending_at_different_steps():
+  """Copy 1 ends every 4 steps, copy 0 every 6: the steps where only some
+  copies reset still equal SyncVectorEnv's."""
+  actions = _actions(steps=16, seed=3)
+  reference = SyncVectorEnv(
+      [lambda: gym_env.SnakeGymEnv(task_kwargs=RANDOM)] * N,
+      autoreset_mode=NEXT)
+  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs=RANDOM)
+  rows = {}
+  for name, venv, tasks in (
+      ('want', reference, lambda: [e.unwrapped.dm_env.task
+                                   for e in reference.envs]),
+      ('got', envs, lambda: envs.get_attr('task'))):
+    first = venv.reset(seed=7)
+    tasks()[1]._episode_steps = 4
+    rows[name] = [first] + [venv.step(a) for a in actions]
+    venv.close()
+  _assert_rows_equal(rows['got'], rows['want'])
+  ends = np.array([row[3] for row in rows['got'][1:]])
+  assert ends[3, 1] and not ends[3, 0] and ends[5, 0]
+
+
+def test_call_get_attr_set_attr_act_on_the_copies(envs):
+  assert envs.get_attr('task')[1] is envs.vector_env.envs[1].task
+  specs = envs.call('action_spec')
+  assert len(specs) == N and specs[0].shape == (8,)
+  envs.set_attr('note', ['a', 'b'])
+  assert envs.get_attr('note') == ('a', 'b')
+  envs.set_attr('note', 'c')
+  assert envs.get_attr('note') == ('c', 'c')
+  with pytest.raises(ValueError, match='values'):
+    envs.set_attr('note', ['a'])
+
+
+def test_gymnasium_vector_wrappers_accept_it():
+  """The stateful observation wrappers need NEXT_STEP; they, the
+  per-copy transforms and episode statistics run on it."""
+  from gymnasium.wrappers import vector as wrappers
+  envs = gym_vector.SnakeGymVectorEnv(N, task_kwargs={'episode_steps': 3})
+  envs = wrappers.RecordEpisodeStatistics(envs)
+  envs = wrappers.NormalizeObservation(envs)
+  envs = wrappers.TransformObservation(
+      envs, lambda obs: np.clip(obs, -5, 5), envs.observation_space)
+  envs = wrappers.FlattenObservation(envs)
+  envs = wrappers.NormalizeReward(envs)
+  envs.reset(seed=0)
+  episodes = []
+  for _ in range(4):
+    obs, *_, infos = envs.step(np.zeros((N, 8), np.float32))
+    assert obs.shape == (N, 26) and np.isfinite(obs).all()
+    # CleanRL's loop reads the statistics this way.
+    if '_episode' in infos:
+      episodes += [infos['episode']['l'][i]
+                   for i in np.flatnonzero(infos['_episode'])]
+  assert episodes == [3] * N
+  envs.close()
+
+
+def test_make_vec_builds_it_with_task_kwargs():
+  envs = gymnasium.make_vec('SnakeSuite/TrackVelocity-v0', num_envs=N,
+                            episode_steps=3, target_velocity=0.2)
+  assert isinstance(envs, gym_vector.SnakeGymVectorEnv)
+  obs, infos = envs.reset(seed=0)
+  np.testing.assert_allclose(obs[:, -1], 0.2)
+  envs.close()
+  sync = gymnasium.make_vec('SnakeSuite/TrackVelocity-v0', num_envs=N,
+                            vectorization_mode='sync', episode_steps=3)
+  assert sync.reset(seed=0)[0].shape == (N, 26)
+  sync.close()
+  with pytest.raises(ValueError, match='wheel_radiuz'):
+    gymnasium.make_vec('SnakeSuite/TrackVelocity-v0', num_envs=N,
+                       wheel_radiuz=1)
+  with pytest.raises(ValueError, match='autoreset_mode'):
+    gym_vector.SnakeGymVectorEnv(N, autoreset_mode='Sometimes')
+  with pytest.raises(ValueError, match='render_mode'):
+    gym_vector.SnakeGymVectorEnv(N, render_mode='rgb_array')

@@ -11,64 +11,30 @@ raise `RenderingUnavailableError` saying what to install.
 
 from __future__ import annotations
 
-import functools
 import importlib.util
-import os
 import pathlib
-import subprocess
-import sys
 from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
 from snake_suite.reporting import recording
 
-WIDTH, HEIGHT = 320, 240  # px: Mesa's software EGL renders ~20 frames/s.
-CAMERA_DISTANCE = 3.5  # m from the centre of mass: the 3.15 m snake fits.
-CAMERA_ELEVATION = -70.0  # deg, looking down at the floor.
-CAMERA_AZIMUTH = 90.0  # deg: the snake's +x heading runs left to right.
+# The camera and the GL probe live with the Gym adapters' render(), one
+# layer down; re-exported here, where the recording tools look for them.
+from snake_suite.wrappers.rendering import (  # noqa: F401
+  CAMERA_AZIMUTH,
+  CAMERA_DISTANCE,
+  CAMERA_ELEVATION,
+  HEIGHT,
+  WIDTH,
+  RenderingUnavailableError,
+  rendering_problem,
+  tracking_camera,
+)
+
 MONTAGE_INTERVAL_S = 0.15  # s between montage frames, the paper's 3 steps.
 MONTAGE_FRAMES = 8  # frames per montage row.
 MONTAGE_VELOCITIES = (0.05, 0.25)  # m/s, the paper's two rows.
-
-_INSTALL_HINT = (
-    'Offscreen rendering needs an OpenGL backend: MUJOCO_GL=egl needs '
-    "libEGL and Mesa (Debian: 'apt-get install libegl1 libgl1-mesa-dri'); "
-    "MUJOCO_GL=osmesa needs 'apt-get install libosmesa6' and "
-    "'pip install PyOpenGL'; MUJOCO_GL=glfw needs a display.")
-_PROBE = """
-import mujoco
-model = mujoco.MjModel.from_xml_string(
-    '<mujoco><worldbody><geom size="1"/></worldbody></mujoco>')
-with mujoco.Renderer(model, 8, 8) as renderer:
-  renderer.update_scene(mujoco.MjData(model))
-  assert renderer.render().shape == (8, 8, 3)
-"""
-
-
-class RenderingUnavailableError(RuntimeError):
-  """No OpenGL backend or no video writer: the message says what to install."""
-
-
-@functools.lru_cache(maxsize=None)
-def rendering_problem() -> str | None:
-  """None where offscreen rendering works, else why not and what to install.
-
-  Probes in a subprocess: a broken GL driver may abort a process rather than
-  raise.
-  """
-  env = dict(os.environ)
-  env.setdefault('MUJOCO_GL', 'egl')
-  try:
-    result = subprocess.run([sys.executable, '-c', _PROBE], env=env,
-                            capture_output=True, text=True, timeout=120)
-  except (OSError, subprocess.TimeoutExpired) as e:
-    return f'The rendering probe failed to run ({e}). {_INSTALL_HINT}'
-  if result.returncode:
-    last = (result.stderr.strip().splitlines() or ['no output'])[-1]
-    return (f"MuJoCo cannot render offscreen with MUJOCO_GL="
-            f"{env['MUJOCO_GL']!r} ({last}). {_INSTALL_HINT}")
-  return None
 
 
 def video_writer_problem() -> str | None:
@@ -85,18 +51,6 @@ def video_writer_problem() -> str | None:
 def _require(problem: str | None) -> None:
   if problem:
     raise RenderingUnavailableError(problem)
-
-
-def tracking_camera(physics, snake):
-  """A free camera that follows the snake's centre of mass from above."""
-  import mujoco
-  camera = mujoco.MjvCamera()
-  camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-  camera.trackbodyid = int(physics.bind(snake.root_body).element_id)
-  camera.distance = CAMERA_DISTANCE
-  camera.elevation = CAMERA_ELEVATION
-  camera.azimuth = CAMERA_AZIMUTH
-  return camera
 
 
 def iter_frames(env, episode: recording.Episode,
