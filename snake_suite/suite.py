@@ -57,7 +57,8 @@ TASKS_BY_DOMAIN = _by_domain(ALL_TASKS)
 
 
 def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
-         environment_kwargs: dict | None = None) -> dm_env.Environment:
+         environment_kwargs: dict | None = None,
+         visualize_reward: bool = False) -> dm_env.Environment:
   """Returns an environment from a domain name and a task name.
 
   Args:
@@ -70,13 +71,22 @@ def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
       seeds the environment: an int, a `numpy.random.RandomState`, or None
       for a random seed.
     environment_kwargs: Keyword arguments of `composer.Environment`.
+    visualize_reward: dm_control's argument, accepted so that tools written
+      against `dm_control.suite.load` (shimmy's registration, for one) call
+      this one unchanged. dm_control tints its bodies by the reward; the
+      snake has no such materials, so it changes nothing: frames and
+      results are the same either way.
 
   Returns:
     A `dm_env.Environment`.
 
   Raises:
-    ValueError: Unknown domain, task or keyword argument.
+    ValueError: Unknown domain, task or keyword argument, or a
+      visualize_reward that is not a bool.
   """
+  if not isinstance(visualize_reward, (bool, np.bool_)):
+    raise ValueError(f'visualize_reward must be True or False, got '
+                     f'{visualize_reward!r}.')
   if domain_name not in _DOMAINS:
     raise ValueError(f'Unknown domain {domain_name!r}; valid domains: '
                      f'{sorted(_DOMAINS)}.')
