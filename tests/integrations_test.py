@@ -31,3 +31,65 @@ def test_load_takes_dm_control_s_arguments():
                                 b.observation['snake/joints_pos'])
   with pytest.raises(ValueError, match='visualize_reward'):
     suite.load('snake', 'track_velocity', visualize_reward='yes')
+
+
+def _tiny_ppo(**overrides):
+  from snake_suite.agents import ppo
+  values = dict(seed=3, num_workers=0, envs_per_worker=2, num_steps=16,
+                total_timesteps=96, update_epochs=1, num_minibatches=2,
+                episode_steps=20, warmup_episodes=1, checkpoint_every=1)
+  return ppo.PPOConfig(**{**values, **overrides})
+
+
+def test_tensorboard_log_with_cleanrl_tags(tmp_path):
+  pytest.importorskip('tensorboard', reason='TensorBoard logging is '
+                      'optional: pip install tensorboard')
+  from tensorboard.backend.event_processing import event_accumulator
+
+  from snake_suite.agents import ppo
+  ppo.train.run(_tiny_ppo(), tmp_path, progress=False, tensorboard=True)
+  events = event_accumulator.EventAccumulator(
+      str(tmp_path / ppo.train.TENSORBOARD_DIR))
+  events.Reload()
+  tags = set(events.Tags()['scalars'])
+  assert {'charts/episodic_return', 'losses/value_loss', 'charts/SPS',
+          'losses/approx_kl', 'charts/power'} <= tags
+  steps = [e.step for e in events.Scalars('losses/value_loss')]
+  assert steps == [32, 64, 96]
+
+
+def test_tensorboard_missing_is_one_clear_error(tmp_path, monkeypatch):
+  from snake_suite.agents import ppo
+  real = importlib.util.find_spec
+  monkeypatch.setattr(importlib.util, 'find_spec', lambda name, *a: None
+                      if name == 'tensorboard' else real(name, *a))
+  with pytest.raises(ImportError, match='pip install tensorboard'):
+    ppo.train.run(_tiny_ppo(), tmp_path / 'run', progress=False,
+                  tensorboard=True)
+  assert not (tmp_path / 'run').exists()  # refused before any work.
+
+
+def test_summary_windows_never_overlap():
+  from snake_suite.agents import ppo
+  row = lambda i: {'global_step': 32 * i, 'time_s': i, 'episode_return': i,
+                   'velocity_error': 0.1, 'power': 1.0}
+  short = ppo.train.log_summary([row(i) for i in range(1, 7)])
+  assert short['window_updates'] == 3
+  assert (short['first_episode_return'], short['last_episode_return']) == (
+      2.0, 5.0)
+  one = ppo.train.log_summary([row(1)])
+  assert one['first_episode_return'] is None
+  assert one['last_episode_return'] == 1.0
+  long = ppo.train.log_summary([row(i) for i in range(1, 101)])
+  assert long['window_updates'] == 20
+  assert long['first_episode_return'] == np.mean(range(1, 21))
+
+
+def test_train_cli_tensorboard_flag(tmp_path, monkeypatch, capsys):
+  from snake_suite import cli
+  from snake_suite.agents import ppo
+  monkeypatch.setattr(ppo.train, 'tensorboard_problem',
+                      lambda: "needs 'pip install tensorboard'")
+  assert cli.main(['train', '--out', str(tmp_path / 'run'), '--tensorboard',
+                   '--quiet']) == 2
+  assert 'pip install tensorboard' in capsys.readouterr().err

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import importlib.util
 import json
 import math
 import os
@@ -429,15 +430,25 @@ def plot_learning_curve(log: list[dict[str, float]],
 
 
 def log_summary(log: list[dict[str, float]], window: int = 20) -> dict:
-  """Means over the first and last `window` updates, for the policy json."""
+  """Means over the first and last `window` updates, for the policy json.
+
+  The two windows never overlap: a run of fewer than 2 * window updates
+  compares its first and second halves (`window_updates` says how many
+  updates each mean covers), and a one-update run has no first window
+  (`first_*` None), so that equal first and last figures always mean that
+  nothing changed, never that both averaged the same updates.
+  """
   def mean(rows, key):
     values = [r[key] for r in rows if not math.isnan(r[key])]
     return float(np.mean(values)) if values else None
-  head, tail = log[:window], log[-window:]
+  width = min(window, len(log) // 2)
+  head = log[:width]
+  tail = log[-max(width, 1):] if log else []
   return {
       'updates': len(log),
       'global_step': int(log[-1]['global_step']) if log else 0,
       'train_time_s': float(log[-1]['time_s']) if log else 0.0,
+      'window_updates': width,
       **{f'first_{k}': mean(head, k) for k in ('episode_return',
                                                'velocity_error', 'power')},
       **{f'last_{k}': mean(tail, k) for k in ('episode_return',
@@ -445,9 +456,56 @@ def log_summary(log: list[dict[str, float]], window: int = 20) -> dict:
   }
 
 
+# TensorBoard tags of the log's columns: CleanRL's names, so dashboards
+# built for its runs read these; the task's own figures under charts/.
+TENSORBOARD_TAGS = {
+    'episode_return': 'charts/episodic_return',
+    'learning_rate': 'charts/learning_rate', 'sps': 'charts/SPS',
+    'velocity_error': 'charts/velocity_error', 'power': 'charts/power',
+    'v_loss': 'losses/value_loss', 'pg_loss': 'losses/policy_loss',
+    'entropy': 'losses/entropy', 'old_approx_kl': 'losses/old_approx_kl',
+    'approx_kl': 'losses/approx_kl', 'clipfrac': 'losses/clipfrac',
+    'explained_variance': 'losses/explained_variance',
+    'action_std': 'charts/action_std'}
+TENSORBOARD_DIR = 'tensorboard'
+
+
+def tensorboard_problem() -> str | None:
+  """None where tensorboard is installed, else what to install."""
+  if importlib.util.find_spec('tensorboard') is None:
+    return ("--tensorboard needs the tensorboard package: 'pip install "
+            "tensorboard' (or snake-suite[tensorboard]); log.csv is written "
+            'without it.')
+  return None
+
+
+def tensorboard_writer(out_dir: pathlib.Path, purge_step: int | None = None):
+  """A `torch.utils.tensorboard.SummaryWriter` into out_dir/tensorboard.
+
+  `purge_step` (the resumed run's global step) drops the events a killed
+  run wrote after its last checkpoint, as log.csv is rewritten.
+
+  Raises:
+    ImportError: tensorboard is not installed, saying how to install it.
+  """
+  if problem := tensorboard_problem():
+    raise ImportError(problem)
+  from torch.utils.tensorboard import SummaryWriter
+  return SummaryWriter(str(out_dir / TENSORBOARD_DIR), purge_step=purge_step)
+
+
+def log_to_tensorboard(writer, row: dict[str, float]) -> None:
+  """One update's log row, at its global step (NaN figures are left out:
+  an update in which no episode ended has no return)."""
+  step = int(row['global_step'])
+  for key, tag in TENSORBOARD_TAGS.items():
+    if not math.isnan(row[key]):
+      writer.add_scalar(tag, row[key], step)
+
+
 def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
         overrides: dict[str, Any] | None = None, progress: bool = True,
-        command: str | None = None) -> Trainer:
+        command: str | None = None, tensorboard: bool = False) -> Trainer:
   """Starts or resumes the run in `out_dir`; returns the finished Trainer.
 
   Args:
@@ -457,20 +515,25 @@ def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
       the saved config, except those in `RESUMABLE_OVERRIDES`.
     progress: Show a tqdm bar.
     command: The command line, recorded in the exported policy's json.
+    tensorboard: Also log every update to out_dir/tensorboard (CleanRL's
+      tags, `TENSORBOARD_TAGS`); needs the tensorboard package.
 
   Raises:
+    ImportError: tensorboard asked for and not installed (before any work).
     policy.CheckpointError: Unreadable or incompatible checkpoint, or overrides
       that contradict it.
     locks.FolderLockedError: Another run holds `out_dir`.
   """
   out_dir = pathlib.Path(out_dir)
+  if tensorboard and (problem := tensorboard_problem()):
+    raise ImportError(problem)  # before any work.
   with locks.folder_lock(out_dir):  # creates out_dir
-    return _run(config, out_dir, overrides, progress, command)
+    return _run(config, out_dir, overrides, progress, command, tensorboard)
 
 
 def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
          overrides: dict[str, Any] | None, progress: bool,
-         command: str | None) -> Trainer:
+         command: str | None, tensorboard: bool = False) -> Trainer:
   """`run` in a folder whose lock this process holds."""
   checkpoint = out_dir / CHECKPOINT
   # A run killed while writing a checkpoint leaves its temporary file; the
@@ -510,15 +573,23 @@ def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
                     json.dumps(config.to_dict(), indent=2) + '\n')
 
   last_plot = [time.monotonic()]
+  writer = (tensorboard_writer(out_dir, purge_step=trainer.global_step or None)
+            if tensorboard else None)
 
-  def replot(t: Trainer) -> None:
+  def on_update(t: Trainer) -> None:
+    if writer is not None:
+      log_to_tensorboard(writer, t.log[-1])
     # At checkpoints, at most every PLOT_INTERVAL_S: plotting takes ~0.3 s.
     if (t.update % t.config.checkpoint_every == 0
         and time.monotonic() - last_plot[0] > PLOT_INTERVAL_S):
       plot_learning_curve(t.log, out_dir / CURVE_PNG)
       last_plot[0] = time.monotonic()
 
-  trainer.train(out_dir, progress=progress, on_update=replot)
+  try:
+    trainer.train(out_dir, progress=progress, on_update=on_update)
+  finally:
+    if writer is not None:
+      writer.close()
   plot_learning_curve(trainer.log, out_dir / CURVE_PNG)
   summary = {'command': command, 'log_summary': log_summary(trainer.log),
              # Which robot it learned on, and what the run cost.

@@ -16,7 +16,7 @@ import shlex
 import sys
 
 from snake_suite.agents import ppo
-from snake_suite.cli import arguments
+from snake_suite.cli import CommandError, arguments
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -88,13 +88,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--out', required=True, type=arguments.output_folder,
                       help='run folder')
   parser.add_argument('--quiet', action='store_true', help='no progress bar')
+  parser.add_argument('--tensorboard', action='store_true',
+                      help='also log every update to OUT/tensorboard with '
+                           "CleanRL's tags (needs `pip install tensorboard`)")
   add_config_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
   config, overrides = config_from_args(args)
   command = 'snake-suite ' + ' '.join(shlex.quote(a) for a in sys.argv[1:])
+  if args.tensorboard and (problem := ppo.train.tensorboard_problem()):
+    raise CommandError(problem)
   trainer = ppo.train.run(config, args.out, overrides,
-                          progress=not args.quiet, command=command)
+                          progress=not args.quiet, command=command,
+                          tensorboard=args.tensorboard)
   print(json.dumps(ppo.train.log_summary(trainer.log), indent=2))
   return 0
