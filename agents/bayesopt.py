@@ -89,6 +89,42 @@ def study_name(band: int) -> str:
   return f'band_{band:02d}'
 
 
+def metric_name(objective: str) -> str:
+  """What a study minimises, named (optuna-dashboard shows it): the GP's
+  value is log10 of a minimised objective, or minus the velocity."""
+  column = OBJECTIVES[objective]
+  return (f'-{column}' if objective in MAXIMISED else f'log10({column})')
+
+
+def study_attributes(band: int, bounds: Mapping, objective: str,
+                     settings: Mapping) -> dict:
+  """The user attributes a band's study carries, so that the database
+  explains itself in optuna-dashboard without the run's manifest."""
+  return {'band': int(band),
+          'omega_band_pi_rad_s': [float(b) for b in bounds['omega']],
+          'bounds': {k: [float(b) for b in v] for k, v in bounds.items()},
+          'objective': objective, 'objective_column': OBJECTIVES[objective],
+          'objective_transform': ('negate' if objective in MAXIMISED
+                                  else 'log10'),
+          'metric_name': metric_name(objective),
+          'protocol': {key: settings[key] for key in (
+              'steps', 'skip', 'seed', 'convention', 'n_startup', 'n_guided',
+              'task_kwargs') if key in settings}}
+
+
+def label_study(study, attributes: Mapping) -> None:
+  """Writes `attributes` and the metric name into an Optuna study (read
+  only by people and dashboards: the sampler ignores them)."""
+  import warnings
+
+  import optuna
+  for key, value in attributes.items():
+    study.set_user_attr(key, value)
+  with warnings.catch_warnings():
+    warnings.simplefilter('ignore', optuna.exceptions.ExperimentalWarning)
+    study.set_metric_names([attributes['metric_name']])
+
+
 def check_objective(objective: str) -> str:
   if objective not in OBJECTIVES:
     raise ValueError(f'objective must be one of {sorted(OBJECTIVES)}, got '
@@ -392,6 +428,9 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
     storage = optuna.storages.RDBStorage(f'sqlite:///{database}')
     studies = [_Study(storage, k, seed, n_startup, n_total,
                       band_bounds(k, convention), objective) for k in bands]
+    for s in studies:
+      label_study(s.study, study_attributes(
+          s.band, band_bounds(s.band, convention), objective, settings))
   except (sqlalchemy.exc.SQLAlchemyError,
           optuna.exceptions.OptunaError) as e:
     raise ValueError(f'{database} is not a readable Optuna database '

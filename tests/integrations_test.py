@@ -93,3 +93,20 @@ def test_train_cli_tensorboard_flag(tmp_path, monkeypatch, capsys):
   assert cli.main(['train', '--out', str(tmp_path / 'run'), '--tensorboard',
                    '--quiet']) == 2
   assert 'pip install tensorboard' in capsys.readouterr().err
+
+
+def test_bayesopt_studies_carry_band_bounds_and_objective(tmp_path):
+  import optuna
+
+  from snake_suite.agents import bayesopt
+  bayesopt.bayesopt(str(tmp_path), bands=(4,), n_startup=1, n_guided=0,
+                    steps=12, skip=2, progress=False)
+  study = optuna.load_study(
+      study_name=bayesopt.study_name(4),
+      storage=f'sqlite:///{tmp_path / bayesopt.DATABASE}')
+  attrs = study.user_attrs
+  assert attrs['band'] == 4 and attrs['objective'] == 'appv'
+  assert attrs['omega_band_pi_rad_s'] == [1.0, 1.25]
+  assert set(bayesopt.OPTIMISED) <= set(attrs['bounds'])
+  assert attrs['protocol']['steps'] == 12
+  assert study.metric_names == ['log10(appv_j_per_m)']
