@@ -110,3 +110,22 @@ def test_bayesopt_studies_carry_band_bounds_and_objective(tmp_path):
   assert set(bayesopt.OPTIMISED) <= set(attrs['bounds'])
   assert attrs['protocol']['steps'] == 12
   assert study.metric_names == ['log10(appv_j_per_m)']
+
+
+def test_replay_serve_prints_its_urls(monkeypatch, capsys):
+  import rerun as rr
+
+  from snake_suite import cli
+  served = {}
+  monkeypatch.setattr(rr.RecordingStream, 'serve_grpc',
+                      lambda self, **kwargs: 'rerun+http://127.0.0.1:9876/proxy')
+  monkeypatch.setattr(rr, 'serve_web_viewer',
+                      lambda **kwargs: served.update(kwargs))
+  monkeypatch.setattr(rr, 'script_teardown', lambda args: None)  # no wait.
+  assert cli.main(['replay', '--gait', '1.0,0.3,110,100', '--steps', '2',
+                   '--serve']) == 0
+  out = capsys.readouterr().out
+  port = served['web_port']
+  assert f'http://localhost:{port}/?url=rerun%2Bhttp' in out
+  assert 'rerun --connect rerun+http://127.0.0.1:9876/proxy' in out
+  assert served['connect_to'] == 'rerun+http://127.0.0.1:9876/proxy'

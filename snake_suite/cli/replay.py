@@ -110,6 +110,38 @@ def _rerun_sinks(args: argparse.Namespace) -> tuple[bool, bool]:
   return bool(args.save), bool(streamed)
 
 
+WEB_PORT = 9090  # rerun's default web viewer port.
+
+
+def _free_port(preferred: int) -> int:
+  """`preferred` if nothing listens there, else a free port the OS picks
+  (rerun would pick one itself but not say which)."""
+  import socket
+  with socket.socket() as probe:
+    try:
+      probe.bind(('', preferred))
+      return preferred
+    except OSError:
+      probe.bind(('', 0))
+      return probe.getsockname()[1]
+
+
+def _serve(blueprint) -> 'rr.RecordingStream':
+  """`--serve`: rerun's gRPC server and web viewer, as `rr.script_setup`
+  starts them, with both URLs printed (rerun's own setup prints neither)."""
+  import urllib.parse
+  rr.init(recording.APP_ID, default_enabled=True, strict=True)
+  rec = rr.get_global_data_recording()
+  grpc_url = rec.serve_grpc(default_blueprint=blueprint)
+  port = _free_port(WEB_PORT)
+  rr.serve_web_viewer(web_port=port, connect_to=grpc_url,
+                      open_browser=replay.display_problem() is None)
+  print(f'Serving the Rerun web viewer at http://localhost:{port}/?url='
+        f'{urllib.parse.quote(grpc_url, safe="")} (a native viewer: '
+        f'rerun --connect {grpc_url}); Ctrl-C stops it.', flush=True)
+  return rec
+
+
 def run(args: argparse.Namespace) -> int:
   save, stream = _rerun_sinks(args)
   if not (save or stream or args.video or args.montage):
@@ -142,9 +174,12 @@ def run(args: argparse.Namespace) -> int:
   if stream:
     sink_args = argparse.Namespace(**{**vars(args), 'save': None,
                                       'headless': False})
-    rec = rr.script_setup(sink_args, recording.APP_ID,
-                          default_blueprint=recording.blueprint(
-                              list(episodes)))
+    blueprint = recording.blueprint(list(episodes))
+    if args.serve:
+      rec = _serve(blueprint)
+    else:
+      rec = rr.script_setup(sink_args, recording.APP_ID,
+                            default_blueprint=blueprint)
     recording.log_episodes(rec, episodes)
     rr.script_teardown(sink_args)
   if args.video:
