@@ -3,7 +3,7 @@
     python examples/record_and_replay.py --out gait.rrd
     rerun gait.rrd        # opens the recording where a display exists
 
-The same with the command line: `snake-suite replay --gait 1.0,0.2,60,60
+The same with the command line: `snake-suite replay --gait 1.0,0.2,80,120
 --save gait.rrd`; add `--policy pretrained` for PPO side by side.
 """
 
@@ -16,7 +16,7 @@ from snake_suite.reporting import recording
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument('--gait', default='1.0,0.2,60,60',
+  parser.add_argument('--gait', default='1.0,0.2,80,120',
                       help='OMEGA,Y,A,LAMBDA (A and LAMBDA in degrees)')
   parser.add_argument('--target-velocity', type=float, default=0.15)
   parser.add_argument('--steps', type=int, default=300)

@@ -1,6 +1,6 @@
 """Run a gait-equation gait and print the evaluation protocol's figures.
 
-    python examples/run_gait.py --gait 1.0,0.2,60,60 --steps 1000 --skip 200
+    python examples/run_gait.py --gait 1.0,0.2,80,120 --steps 1000 --skip 200
 """
 
 import argparse
@@ -11,7 +11,7 @@ from snake_suite.protocol import evaluation
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument('--gait', default='1.0,0.2,60,60',
+  parser.add_argument('--gait', default='1.0,0.2,80,120',
                       help='OMEGA,Y,A,LAMBDA (A and LAMBDA in degrees)')
   parser.add_argument('--target-velocity', type=float, default=0.15)
   parser.add_argument('--steps', type=int, default=evaluation.EPISODE_STEPS)

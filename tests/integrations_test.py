@@ -129,3 +129,61 @@ def test_replay_serve_prints_its_urls(monkeypatch, capsys):
   assert f'http://localhost:{port}/?url=rerun%2Bhttp' in out
   assert 'rerun --connect rerun+http://127.0.0.1:9876/proxy' in out
   assert served['connect_to'] == 'rerun+http://127.0.0.1:9876/proxy'
+
+
+def _readme_block_after(heading: str) -> str:
+  import re
+  text = (ROOT / 'README.md').read_text()
+  match = re.compile(r'```python\n(.*?)```', re.S).search(
+      text, text.index(heading))
+  return match.group(1)
+
+
+@pytest.mark.parametrize('heading', ['## Using the suite',
+                                     '<!-- adding-a-task:'])
+def test_readme_blocks_run_standalone(heading, tmp_path):
+  """Each block as its own script in a fresh interpreter, outside the
+  repository: no earlier import may set anything up for it."""
+  import subprocess
+  script = tmp_path / 'block.py'
+  script.write_text(_readme_block_after(heading))
+  result = subprocess.run([sys.executable, str(script)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+  assert result.returncode == 0, result.stderr
+  if heading == '## Using the suite':
+    velocity = float(result.stdout.split()[0])
+    assert velocity > 0.02  # the gait slithers, not the 6 mm/s crawl.
+
+
+def _example(name: str):
+  spec = importlib.util.spec_from_file_location(
+      f'example_{name}', ROOT / 'examples' / f'{name}.py')
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
+def test_example_sb3_ppo_tiny_budget():
+  pytest.importorskip('stable_baselines3', reason='the SB3 recipe needs '
+                      'stable-baselines3: pip install stable-baselines3')
+  mean = _example('sb3_ppo').main(['--timesteps', '64', '--envs', '2',
+                                   '--n-steps', '32', '--episode-steps', '16'])
+  assert np.isfinite(mean)
+
+
+def test_example_cleanrl_loop_tiny_budget():
+  pytest.importorskip('gymnasium', reason='pip install gymnasium')
+  returns = _example('cleanrl_ppo').main([
+      '--total-timesteps', '64', '--num-envs', '2', '--num-steps', '16',
+      '--episode-steps', '8', '--update-epochs', '1', '--num-minibatches',
+      '2'])
+  # 32 steps per copy; an episode takes 8 and its NEXT_STEP reset one.
+  assert len(returns) == 2 * 3 and np.isfinite(returns).all()
+
+
+def test_example_rllib_env_creator():
+  pytest.importorskip('gymnasium', reason='pip install gymnasium')
+  # Training (--iterations N) needs ray[rllib] and minutes; the creator is
+  # what RLlib calls, and it is the same code path.
+  assert _example('rllib_env').main(['--iterations', '0',
+                                     '--episode-steps', '5']) is None
