@@ -390,6 +390,7 @@ def bayesopt(out_dir: str, *,
     raise ValueError(f'need n_startup >= 1 and n_guided >= 0, got '
                      f'{n_startup}, {n_guided}.')
   evaluation.check_protocol(steps, skip)
+  search.check_executor(executor, address)
   bands = [int(k) for k in bands]
   if not bands:
     raise ValueError('bands must name at least one omega band.')
@@ -424,6 +425,8 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   database = os.path.abspath(os.path.join(out_dir, DATABASE))
   n_total = n_startup + n_guided
   import sqlalchemy.exc
+  storage_errors = (sqlalchemy.exc.SQLAlchemyError,
+                    optuna.exceptions.OptunaError)
   try:
     storage = optuna.storages.RDBStorage(f'sqlite:///{database}')
     studies = [_Study(storage, k, seed, n_startup, n_total,
@@ -431,11 +434,8 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
     for s in studies:
       label_study(s.study, study_attributes(
           s.band, band_bounds(s.band, convention), objective, settings))
-  except (sqlalchemy.exc.SQLAlchemyError,
-          optuna.exceptions.OptunaError) as e:
-    raise ValueError(f'{database} is not a readable Optuna database '
-                     f'({type(e).__name__}); it is corrupt: restore it, or '
-                     'delete it to restart the studies.') from e
+  except storage_errors as e:
+    raise storage_error(database, e) from e
   started, start_time = search.utc_now(), time.perf_counter()
   done = sum(min(s.n_complete, n_total) for s in studies)
   bar = tqdm.tqdm(total=n_total * len(studies), initial=done, unit='eval',
@@ -447,7 +447,10 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   rounds = 0
   try:
     while max_rounds is None or rounds < max_rounds:
-      batch = [(s, s.next_trial()) for s in studies]
+      try:
+        batch = [(s, s.next_trial()) for s in studies]
+      except storage_errors as e:
+        raise storage_error(database, e) from e
       batch = [(s, t) for s, t in batch if t is not None]
       if not batch:
         break
@@ -458,13 +461,17 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
                               for k in OPTIMISED} for _, (_, p) in batch])
       table = search.run_batch(runner, params)
       for (s, (number, _)), row in zip(batch, table.to_dict('records')):
-        s.tell(number, objective_value(row, objective), row)
+        try:
+          s.tell(number, objective_value(row, objective), row)
+        except storage_errors as e:
+          raise storage_error(database, e) from e
       bar.update(len(batch))
       rounds += 1
   finally:
     bar.close()
     if runner is not None:
       runner.close()
+  search.check_claimed(out_dir)  # else the log would recreate the folder.
   search.log_run(out_dir, {'started': started,
                            'wall_s': time.perf_counter() - start_time,
                            'rounds': rounds, 'executor': executor,
@@ -478,6 +485,57 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   evaluation.write_table(best_per_study(table),
                          os.path.join(out_dir, BEST_TABLE))
   return table
+
+
+# SQLite's result codes for a database file that is damaged: only these
+# make deleting it the advice. Every other failure (SQLITE_FULL, SQLITE_IOERR
+# under a file-size limit, SQLITE_READONLY_DBMOVED once the folder is deleted,
+# SQLITE_CANTOPEN, SQLITE_BUSY) leaves a healthy database that resumes once
+# the cause is gone.
+_CORRUPT_CODES = ('SQLITE_CORRUPT', 'SQLITE_NOTADB')
+
+
+def _sqlite_error(error: BaseException):
+  """The sqlite3.Error behind an SQLAlchemy or Optuna error, or None."""
+  import sqlite3
+  seen = set()
+  while error is not None and id(error) not in seen:
+    seen.add(id(error))
+    if isinstance(error, sqlite3.Error):
+      return error
+    orig = getattr(error, 'orig', None)  # SQLAlchemy's DBAPIError.
+    if isinstance(orig, sqlite3.Error):
+      return orig
+    error = error.__cause__ or error.__context__
+  return None
+
+
+def storage_error(database: str, error: BaseException) -> ValueError:
+  """The one-line error for a failure of the studies' database.
+
+  "Corrupt, delete it" only where SQLite says the file is damaged (its
+  `sqlite_errorname`, Python 3.11); otherwise the database could not be
+  read or written, which says so and keeps it: deleting a healthy database
+  would throw the studies away.
+  """
+  sqlite = _sqlite_error(error)
+  name = getattr(sqlite, 'sqlite_errorname', None)
+  detail = ' '.join(str(sqlite or error).split()) or type(error).__name__
+  if name in _CORRUPT_CODES:
+    return ValueError(f'{database} is not a readable Optuna database '
+                      f'({name}: {detail}); it is corrupt: restore it, or '
+                      'delete it to restart the studies.')
+  folder = os.path.dirname(database)
+  if not os.path.isfile(os.path.join(folder, search.MANIFEST)):
+    cause = (f'{folder} was deleted or emptied while the run was going: the '
+             'studies since the last rerun are lost; rerun into an empty or '
+             'new folder')
+  else:
+    cause = ('is the disk full, a file-size limit (ulimit -f) reached, or '
+             'the folder not writable? The database is kept: fix the cause '
+             'and rerun the same command to resume; do not delete it')
+  return ValueError(f'{database} could not be written or read '
+                    f'({name or type(error).__name__}: {detail}); {cause}.')
 
 
 def results_table(studies, objective: str) -> pd.DataFrame:

@@ -14,6 +14,11 @@ commands always accepted.
 
 `resolve(spec)` returns a `Controller`, whose `make()` builds a fresh
 policy for each episode (policies may keep state, e.g. the gait's clock).
+
+An exception raised inside a `module:attribute` controller (its factory or
+the policy itself) is the user's code failing, not this project: it comes
+out as a `UserControllerError` (a ValueError, one line on the command line)
+naming the spec, chained to the original for a traceback in Python.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import inspect
 import os
 from typing import Any, Callable
 
-__all__ = ['KINDS', 'GAIT_FIELDS', 'ControllerUnavailableError', 'Controller',
+__all__ = ['KINDS', 'GAIT_FIELDS', 'ControllerUnavailableError',
+    'UserControllerError', 'UserPolicy', 'Controller',
     'parse_gait', 'gait_controller', 'ppo_controller', 'user_controller',
     'resolve']
 
@@ -35,6 +41,34 @@ GAIT_FIELDS = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
 
 class ControllerUnavailableError(ValueError):
   """A spec names code that cannot be imported here: the message says why."""
+
+
+class UserControllerError(ValueError):
+  """A `module:attribute` controller raised: its spec and error, in a line."""
+
+
+def _user_error(spec: str, stage: str, error: Exception) -> UserControllerError:
+  reason = ' '.join((str(error) or '(no message)').split())
+  return UserControllerError(
+      f'the controller {spec} raised {type(error).__name__} {stage}: '
+      f'{reason}. This is an error in that code, not in snake_suite.')
+
+
+class UserPolicy:
+  """A user's policy, whose exceptions name its spec (`UserControllerError`).
+
+  A class at module level (not a closure) so that the evaluation workers
+  can pickle it whenever the wrapped policy pickles.
+  """
+
+  def __init__(self, policy: Policy, spec: str):
+    self.policy, self.spec = policy, spec
+
+  def __call__(self, timestep):
+    try:
+      return self.policy(timestep)
+    except Exception as e:  # anything the user's code raises.
+      raise _user_error(self.spec, 'when called with a timestep', e) from e
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,11 +154,12 @@ def user_controller(module_name: str, attribute: str) -> Controller:
   if not callable(target):
     raise ValueError(f'{module_name}:{attribute} is a '
                      f'{type(target).__name__}, not a policy or a factory.')
+  spec = f'{module_name}:{attribute}'
   if inspect.isclass(target) or _required_args(target) == 0:
-    make = _checked_factory(target, f'{module_name}:{attribute}')
+    make = _checked_factory(target, spec)
   else:
-    make = lambda: target
-  return Controller(name=attribute, spec=f'{module_name}:{attribute}',
+    make = lambda: UserPolicy(target, spec)
+  return Controller(name=attribute, spec=spec,
                     make=make, metadata=dict(controller=f'{module_name}:'
                                              f'{attribute}'))
 
@@ -141,11 +176,15 @@ def _required_args(function) -> int | None:
 
 def _checked_factory(factory, spec: str) -> Callable[[], Policy]:
   def make() -> Policy:
-    policy = factory()
+    try:
+      policy = factory()
+    except Exception as e:  # the user's factory failed.
+      raise _user_error(spec, 'when called to make a policy', e) from e
     if not callable(policy):
-      raise TypeError(f'{spec}() returned a {type(policy).__name__}, not a '
-                      'policy(timestep) -> action callable.')
-    return policy
+      raise UserControllerError(
+          f'{spec}() returned a {type(policy).__name__}, not a '
+          'policy(timestep) -> action callable.')
+    return UserPolicy(policy, spec)
   return make
 
 

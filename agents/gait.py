@@ -154,8 +154,9 @@ def check_parameters(omega, y, amplitude_deg, lambda_deg, *,
       if outside.any():
         raise ValueError(
             f'{name} = {array[outside].ravel()[:3]} lies outside the '
-            f'{convention!r} range [{lo}, {hi}]; pass '
-            'allow_out_of_range=True to use it.')
+            f'{convention!r} range [{lo}, {hi}] (the grid and BO bounds); '
+            'the command line keeps to it, and in Python '
+            'allow_out_of_range=True accepts it.')
   return {name: np.broadcast_to(a, shape) for name, a in values.items()}
 
 

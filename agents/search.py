@@ -256,9 +256,38 @@ def run_batch(runner, params: pd.DataFrame) -> pd.DataFrame:
                    ignore_index=True)
 
 
+def check_executor(name: str, address: str | None = None) -> None:
+  """Raises ValueError for an unknown executor or an address it would ignore.
+
+  Called before any work: the local executor connects nowhere, so an
+  `--address` given with it would be silently dropped (the user meant a
+  cluster and would get a local run).
+  """
+  if name not in EXECUTORS:
+    raise ValueError(f'executor must be one of {EXECUTORS}, got {name!r}.')
+  if address is not None and name != 'ray':
+    raise ValueError(f'--address {address} is for --executor ray; the '
+                     f'{name} executor connects to no cluster: add '
+                     '--executor ray, or drop --address.')
+
+
+def check_claimed(out_dir: str) -> None:
+  """Raises ValueError if `out_dir` lost its manifest during the run.
+
+  The folder was deleted or emptied under the run (the writers would
+  recreate it, holding only the files written since): nothing before is
+  saved, and saying "partial run saved" would be false.
+  """
+  if not os.path.isfile(os.path.join(out_dir, MANIFEST)):
+    raise ValueError(f'{out_dir} was deleted or emptied while the run was '
+                     f'going (its {MANIFEST} is gone): the work done so far '
+                     'is lost, not saved; rerun into an empty or new folder.')
+
+
 def make_executor(name: str, engine_kwargs: Mapping, nthread: int,
                   address: str | None = None):
   """A LocalExecutor or RayExecutor (Ray gets `nthread` CPUs if local)."""
+  check_executor(name, address)
   if name == 'local':
     return LocalExecutor(engine_kwargs, nthread)
   if name == 'ray':
@@ -350,6 +379,7 @@ def grid_search(out_dir: str, *,
       ValueError).
   """
   evaluation.check_protocol(steps, skip)
+  check_executor(executor, address)
   if chunk_size < 1:
     raise ValueError(f'chunk_size must be >= 1, got {chunk_size}.')
   gait.check_convention(convention)
@@ -405,11 +435,13 @@ def _run_grid(out_dir: str, grid: pd.DataFrame, columns: Sequence[str],
     try:
       for k, table in runner.map([chunks[i] for i in todo]):
         table.insert(0, 'grid_index', chunks[todo[k]]['grid_index'].to_numpy())
+        check_claimed(out_dir)  # else the write would recreate the folder.
         evaluation.write_table(table, chunk_path(out_dir, todo[k]))
         bar.update(len(table))
     finally:
       bar.close()
       runner.close()
+  check_claimed(out_dir)
   log_run(out_dir, {'started': started, 'wall_s':
                     time.perf_counter() - start_time,
                     'chunks_computed': len(todo), 'executor': executor,

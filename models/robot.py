@@ -40,8 +40,8 @@ from dm_control.composer.observation import observable
 
 from snake_suite.models import presets
 
-__all__ = ['ACTION_LIMIT', 'CAMERA_HEIGHT', 'RUNNER_RADIUS_FRACTION',
-    'SnakeConfig', 'Snake', 'SnakeObservables']
+__all__ = ['ACTION_LIMIT', 'CAMERA_HEIGHT', 'MAX_MODULES',
+    'RUNNER_RADIUS_FRACTION', 'SnakeConfig', 'Snake', 'SnakeObservables']
 
 ACTION_LIMIT = 1.5  # the paper's action range is [-1.5, 1.5].
 CAMERA_HEIGHT = 0.025  # m above the head's front end: the authors' camera.
@@ -56,6 +56,15 @@ _DEFAULTS = presets.values(presets.DEFAULT)
 def _field(name: str):
   value = _DEFAULTS[name]
   return dataclasses.field(default=value)
+
+
+# The longest snake a config accepts. Module i is a child body of module
+# i - 1, so dm_control's MJCF writer recurses once per module: 1000 modules
+# exceed Python's recursion limit, and the build time grows quadratically
+# (0.9 s at 100 modules, 2.7 s at 200, 6 s at 300 on the reference machine;
+# 10**6 modules took 12 GB and never finished). 200 is 22 times the paper's
+# nine, and the limit is checked before anything is built.
+MAX_MODULES = 200
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,9 +129,13 @@ class SnakeConfig:
 
   def __post_init__(self):
     if (not isinstance(self.n_modules, (int, np.integer))
-        or isinstance(self.n_modules, bool) or self.n_modules < 2):
+        or isinstance(self.n_modules, bool) or not
+        2 <= self.n_modules <= MAX_MODULES):
       raise ValueError(
-          f'n_modules must be an integer >= 2, got {self.n_modules!r}.')
+          f'n_modules must be an integer in [2, {MAX_MODULES}] (MAX_MODULES: '
+          'each module nests in the previous one, so building grows '
+          'quadratically and deeper models exhaust Python\'s recursion '
+          f'limit), got {self.n_modules!r}.')
     if not isinstance(self.wheels, (bool, np.bool_)):
       raise ValueError(f'wheels must be True or False, got {self.wheels!r}.')
     choices = {'actuator': ('servo', 'torque'),

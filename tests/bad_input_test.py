@@ -74,6 +74,10 @@ def files(tmp_path_factory):
   put('nan.csv', grid.assign(power_w=np.nan))
   put('diverged.csv', grid.assign(diverged=True))
   put('nostudy.csv', bo.drop(columns='study'))
+  # The shipped BO table cut to a third, mid-row (item 2 of issue 22).
+  bo_bytes = _bytes(tables.TABLES['bayesopt'])
+  put('cut.csv', bo_bytes[:len(bo_bytes) // 3])
+  put('negative.csv', grid.assign(power_w=-grid['power_w']))
   put('bo_text.csv', bo.assign(velocity_mps=['fast'] * len(bo)))
   put('afile', 'not a folder')
   if ROOT:
@@ -245,6 +249,64 @@ CLI_CASES = [
                  id='spec-module-missing'),
     pytest.param(Cli(('evaluate', 'ppo:{out}/none.pt', '--out', '{out}'),
                      ('{out}/none.pt',)), id='spec-ppo-missing-file'),
+    # Issue 22, "Nothing silent, second pass" (the item in each id).
+    pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--grid',
+                      '{cut_csv}', '--out', '{out}'),
+                     ('{cut_csv}', 'row 438', 'cut short'), before_work=True),
+                 id='i2-evaluate-grid-cut-mid-row'),
+    pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--bayesopt',
+                      '{cut_csv}', '--out', '{out}'),
+                     ('{cut_csv}', 'row 438', 'cut short'), before_work=True),
+                 id='i2-evaluate-bo-cut-mid-row'),
+    pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--grid',
+                      '{negative_csv}', '--out', '{out}'),
+                     ('{negative_csv}', 'power_w', 'negative'),
+                     before_work=True), id='i3-evaluate-grid-negative-power'),
+    pytest.param(Cli(('robustness', '--out', '{out}', '--frictions', '0'),
+                     ('--frictions', '> 0'), before_work=True),
+                 id='i3-robustness-friction-0'),
+    pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--task-kwargs',
+                      '{{"random": "x"}}', '--out', '{out}'),
+                     ('--task-kwargs', 'random'), before_work=True),
+                 id='i4-evaluate-task-kwargs-random'),
+    pytest.param(Cli(('grid-search', '--out', '{out}', '--address',
+                      '127.0.0.1:1', *TINY_GRID), ('--address', '127.0.0.1:1',
+                                                   '--executor ray'),
+                     before_work=True), id='i4-grid-address-without-ray'),
+    pytest.param(Cli(('bayesopt', '--out', '{out}', '--address',
+                      '127.0.0.1:1', *TINY_BO), ('--address', '--executor ray'),
+                     before_work=True), id='i4-bo-address-without-ray'),
+    pytest.param(Cli(('evaluate', 'os:system', '--targets', '0.1', '--out',
+                      '{out}'), ('os:system', 'TypeError', 'not in snake_suite'),
+                     before_work=True), id='i6-user-controller-raises'),
+    pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--task-kwargs',
+                      '{{"n_modules": 1000}}', '--out', '{out}'),
+                     ('n_modules', '200', '1000'), before_work=True),
+                 id='i7-evaluate-1000-modules'),
+    pytest.param(Cli(('grid-search', '--out', '{out}', '--task-kwargs',
+                      '{{"n_modules": 1000}}', *TINY_GRID),
+                     ('n_modules', '200'), before_work=True),
+                 id='i7-grid-1000-modules'),
+    pytest.param(Cli(('evaluate', 'gait:5,0.2,60,60', '--out', '{out}'),
+                     ('omega', 'command line'), ('pass allow_out_of_range',),
+                     before_work=True), id='i15-gait-out-of-range'),
+    pytest.param(Cli(('evaluate', GAIT, '--targets', '1e9', '--out', '{out}'),
+                     ('--targets', 'MAX_TARGET_VELOCITY'), before_work=True),
+                 id='i16-evaluate-target-1e9'),
+    pytest.param(Cli(('robustness', '--out', '{out}', '--targets', '0.1,5'),
+                     ('--targets', 'MAX_TARGET_VELOCITY'), before_work=True),
+                 id='i16-robustness-target-5'),
+    pytest.param(Cli(('replay', '--controller', GAIT, '--target-velocity',
+                      '1e9', '--save', '{out}/r.rrd'),
+                     ('--target-velocity',), before_work=True),
+                 id='i16-replay-target-1e9'),
+    pytest.param(Cli(('demo', '--steps', str(10**12)),
+                     ('--steps', 'MAX_EPISODE_STEPS')), id='i16-demo-steps'),
+    pytest.param(Cli(('grid-search', '--out', '{out}', *TINY_GRID[:8],
+                      '--steps', str(10**9)), ('--steps', 'MAX_EPISODE_STEPS'),
+                     before_work=True), id='i16-grid-steps'),
+    pytest.param(_train('--total-timesteps', str(10**30)),
+                 id='i16-train-timesteps-1e30'),
 ]
 
 
@@ -363,7 +425,66 @@ API_CASES = [
         'snake_suite.agents.ppo', fromlist=['ppo']).load_policy(
             f['nan_pt']), ValueError, ('{nan_pt}', 'finite')),
         id='load-policy-nan-weights'),
+    # Issue 22 (the item in each id).
+    pytest.param(Api(lambda f: evaluation.read_table(
+        f['cut_csv'], tables.REQUIRED['bayesopt']), ValueError,
+        ('{cut_csv}', 'row 438', '29 of', '32 fields')),
+        id='i2-read-cut-mid-row'),
+    pytest.param(Api(lambda f: evaluation.check_results_table(
+        _gait_table(power_j3_w=-1.0), 'mine.csv'), ValueError,
+        ('mine.csv', 'power_j3_w', 'negative', 'row 1')),
+        id='i3-table-negative-joint-power'),
+    pytest.param(Api(lambda f: _gym_reset(options={'foo': 1}), ValueError,
+                     ("'foo'", 'target_velocity')), id='i4-gym-reset-options'),
+    pytest.param(Api(lambda f: suite.load(
+        'snake', 'track_velocity', task_kwargs={'n_modules': 10**6}),
+        ValueError, ('n_modules', 'MAX_MODULES', '200', str(10**6))),
+        id='i5-load-a-million-modules'),
+    pytest.param(Api(lambda f: suite.load(
+        'snake', 'track_velocity', task_kwargs={'n_modules': 1000}),
+        ValueError, ('n_modules', '200')), id='i7-load-1000-modules'),
+    pytest.param(Api(lambda f: _policy('os:system')(None), ValueError,
+                     ('os:system', 'TypeError')), id='i6-user-policy-raises'),
+    pytest.param(Api(lambda f: _policy(f'{__name__}:_broken_factory'),
+                     ValueError, (f'{__name__}:_broken_factory',
+                                  'ZeroDivisionError')),
+                 id='i6-user-factory-raises'),
+    pytest.param(Api(lambda f: controllers.resolve('gait:5,0.2,60,60'),
+                     ValueError, ('omega', 'command line'),
+                     ('pass allow_out_of_range',)),
+                 id='i15-gait-range-message'),
+    pytest.param(Api(lambda f: __import__(
+        'snake_suite.agents.ppo', fromlist=['ppo']).PPOConfig(
+            total_timesteps=10**30), ValueError,
+        ('total_timesteps', 'MAX_TOTAL_TIMESTEPS')),
+        id='i16-config-timesteps-1e30'),
+    # Item 11: the check belongs in TrackVelocity.__init__ (tasks/snake.py,
+    # owned by another engineer); remove the mark once it is there.
+    *[pytest.param(Api(lambda f, dt=dt: suite.load(
+        'snake', 'track_velocity', task_kwargs={'control_timestep': dt}),
+        ValueError, ('control_timestep',)),
+        marks=pytest.mark.xfail(strict=True, reason='needs the check in '
+                                'tasks/snake.py (issue 22, item 11)'),
+        id=f'i11-control-timestep-{dt:g}') for dt in (0.0, 1e-9)],
 ]
+
+
+def _broken_factory():
+  """A user's policy factory with a bug of its own."""
+  return 1 / 0
+
+
+def _policy(spec):
+  return controllers.resolve(spec).make()
+
+
+def _gym_reset(**kwargs):
+  gym_env = pytest.importorskip('snake_suite.wrappers.gym_env')
+  env = gym_env.SnakeGymEnv()
+  try:
+    return env.reset(**kwargs)
+  finally:
+    env.close()
 
 
 @pytest.mark.parametrize('case', API_CASES)

@@ -179,9 +179,15 @@ class PPOConfig:
     return cls(**values)
 
 
-def _is_int(minimum: int):
+def _is_int(minimum: int, maximum: float = math.inf):
   return lambda v: isinstance(v, (int, np.integer)) and not isinstance(
-      v, bool) and v >= minimum
+      v, bool) and minimum <= v <= maximum
+
+
+# The longest run a config accepts: 3,000 times the paper's 3 M steps,
+# about two months at the README's 2,000 vector steps/s; beyond it a typo
+# (10**30) would only be found out as a run that never ends.
+MAX_TOTAL_TIMESTEPS = 10**10
 
 
 def _is_float(low: float, high: float = math.inf, low_open: bool = True):
@@ -197,8 +203,11 @@ def _is_float(low: float, high: float = math.inf, low_open: bool = True):
 # Valid values of the fields, checked when a config is made, so that a bad
 # flag or API argument fails before any work (and names the field).
 _FIELD_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    'total_timesteps': (_is_int(1, MAX_TOTAL_TIMESTEPS),
+                        f'an integer in [1, {MAX_TOTAL_TIMESTEPS:.0e}] '
+                        '(MAX_TOTAL_TIMESTEPS)'),
     **{name: (_is_int(1), 'an integer >= 1') for name in (
-        'total_timesteps', 'envs_per_worker', 'num_steps', 'num_minibatches',
+        'envs_per_worker', 'num_steps', 'num_minibatches',
         'update_epochs', 'episode_steps', 'checkpoint_every',
         'torch_threads', 'env_threads')},
     **{name: (_is_int(0), 'an integer >= 0') for name in (
@@ -462,10 +471,17 @@ def numpy_tree(tree: Any) -> Any:
 
 
 def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> None:
-  """Writes `state` atomically (`fileio.atomic_path`)."""
+  """Writes `state` atomically (`fileio.write_bytes`).
+
+  Serialised in memory first, then written by the project's writer: torch's
+  own file writer turns a full disk or a file-size limit into a bare
+  RuntimeError ("unexpected pos ..."), whereas `fileio` raises an OSError
+  naming the checkpoint (the previous one stays intact either way).
+  """
   state = dict(state, format=CHECKPOINT_FORMAT)
-  with fileio.atomic_path(path) as tmp:
-    torch.save(state, tmp)
+  buffer = io.BytesIO()
+  torch.save(state, buffer)
+  fileio.write_bytes(path, buffer.getvalue())
 
 
 def load_checkpoint(path: str | os.PathLike,

@@ -20,12 +20,49 @@ def _number(text: str, cast: Callable[[str], float]) -> float:
     raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
 
 
+# Upper bounds where a huge value can only be a typo and would not fail but
+# run for ever. Episodes: 100 times the protocol's 1000 steps (83 minutes of
+# simulated time at the 50 ms control step). Target velocities: 1 m/s, three
+# times the fastest any gait of the shipped grid and BO tables reaches
+# (0.33 and 0.39 m/s), four times the paper's fastest target (0.25 m/s).
+MAX_EPISODE_STEPS = 100_000
+MAX_TARGET_VELOCITY = 1.0
+
+
 def positive_int(text: str) -> int:
   """An integer >= 1 (counts, steps, workers)."""
   value = int(_number(text, int))
   if value < 1:
     raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
   return value
+
+
+def episode_steps(text: str) -> int:
+  """Control steps of an episode: in [1, MAX_EPISODE_STEPS]."""
+  value = positive_int(text)
+  if value > MAX_EPISODE_STEPS:
+    raise argparse.ArgumentTypeError(
+        f'must be <= {MAX_EPISODE_STEPS} (MAX_EPISODE_STEPS, 100 times the '
+        f"protocol's episode), got {value}")
+  return value
+
+
+def target_velocity(text: str) -> float:
+  """A target velocity in m/s: in (0, MAX_TARGET_VELOCITY]."""
+  value = positive_float(text)
+  if value > MAX_TARGET_VELOCITY:
+    raise argparse.ArgumentTypeError(
+        f'must be <= {MAX_TARGET_VELOCITY:g} m/s (MAX_TARGET_VELOCITY: no '
+        f'gait of the shipped tables reaches 0.4 m/s), got {value:g}')
+  return value
+
+
+def target_velocity_list(text: str) -> tuple[float, ...]:
+  """Comma-separated target velocities, each as `target_velocity`."""
+  values = positive_float_list(text)
+  for part in text.split(','):
+    target_velocity(part)
+  return values
 
 
 def non_negative_int(text: str) -> int:
@@ -97,6 +134,21 @@ def json_object(text: str) -> dict:
   return value
 
 
+def task_kwargs_object(text: str) -> dict:
+  """--task-kwargs: a JSON object without 'random'.
+
+  The commands seed the environment themselves (from --seed, or the
+  searches' protocol), overwriting any 'random' entry: it would be
+  silently ignored, so it is refused.
+  """
+  value = json_object(text)
+  if 'random' in value:
+    raise argparse.ArgumentTypeError(
+        "'random' is the environment's seed, which the command sets itself: "
+        'drop it from --task-kwargs (use --seed where the command has it)')
+  return value
+
+
 def _writable_place(text: str, path: str) -> None:
   """Raises ArgumentTypeError unless `path` could be created or written."""
   parent = path
@@ -144,7 +196,7 @@ def add_task_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--task', default=suite.DEFAULT_TASK,
                       help=f'task of the domain (default {suite.DEFAULT_TASK};'
                            ' `snake-suite list` shows them all)')
-  parser.add_argument('--task-kwargs', type=json_object, default={},
+  parser.add_argument('--task-kwargs', type=task_kwargs_object, default={},
                       metavar='JSON',
                       help='task or snake constants as a JSON object, e.g. '
                            '\'{"preset": "light"}\'')
@@ -162,9 +214,10 @@ def add_search_arguments(parser: argparse.ArgumentParser) -> None:
   from snake_suite.protocol import evaluation
   parser.add_argument('--out', required=True, type=output_folder,
                       help='output folder')
-  parser.add_argument('--steps', type=positive_int,
+  parser.add_argument('--steps', type=episode_steps,
                       default=evaluation.EPISODE_STEPS,
-                      help='control steps per evaluation')
+                      help='control steps per evaluation (at most '
+                           f'{MAX_EPISODE_STEPS})')
   parser.add_argument('--skip', type=non_negative_int,
                       default=evaluation.SKIP_STEPS,
                       help='leading steps left out')
@@ -174,14 +227,15 @@ def add_search_arguments(parser: argparse.ArgumentParser) -> None:
                       help='rollout threads (local) or local Ray CPUs')
   parser.add_argument('--executor', choices=search.EXECUTORS, default='local')
   parser.add_argument('--address', default=None,
-                      help='address of a running Ray cluster (ray only)')
+                      help='address of a running Ray cluster (with '
+                           '--executor ray only; refused otherwise)')
   parser.add_argument('--no-progress', action='store_true',
                       help='hide the progress bar')
   parser.add_argument('--convention', choices=gait.CONVENTIONS,
                       default=gait.DEFAULT_CONVENTION,
                       help="gait equation: the authors' code (default) or "
                            'the printed equation')
-  parser.add_argument('--task-kwargs', type=json_object, default={},
+  parser.add_argument('--task-kwargs', type=task_kwargs_object, default={},
                       metavar='JSON',
                       help='task or snake constants of the searched robot, '
                            'e.g. \'{"n_modules": 12}\' (the gait engine runs '

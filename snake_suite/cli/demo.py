@@ -45,7 +45,7 @@ def run_demo(steps: int = 300, skip: int = 100,
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-  parser.add_argument('--steps', type=arguments.positive_int, default=300,
+  parser.add_argument('--steps', type=arguments.episode_steps, default=300,
                       help='control steps (>= 2)')
 
 

@@ -10,12 +10,13 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import sys
 
 import pandas as pd
 
 from snake_suite.agents import controllers
 from snake_suite.cli import arguments
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, unavailable
 from snake_suite.protocol.envelope import lower_envelope
 from snake_suite.reporting import figures, ppo_figures, ppo_report
 from snake_suite.utils import fileio
@@ -26,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="a controller spec, or 'pretrained' / a PPO file")
   parser.add_argument('--out', required=True, type=arguments.output_folder,
                       help='result folder')
-  parser.add_argument('--targets', type=arguments.positive_float_list,
+  parser.add_argument('--targets', type=arguments.target_velocity_list,
                       default=None,
                       help='comma-separated target velocities (default: '
                            "the paper's 0.025:0.005:0.25)")
@@ -35,6 +36,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--seed', type=int, default=0,
                       help='environment seed of the protocol')
   arguments.add_task_arguments(parser)
+
+
+def _reasons(table: pd.DataFrame, envelope: pd.DataFrame | None
+             ) -> dict[str, pd.Series]:
+  """Why each row's figures or envelope columns could not be computed."""
+  diverged = table['diverged'].astype(bool)
+  why_diverged = 'the simulation diverged, so the episode has no figures'
+  if envelope is None or not len(envelope):
+    outside = pd.Series('no baseline table (grid or BO) to draw the gait '
+                        'envelope from', index=table.index)
+  else:
+    lo, hi = (float(envelope['velocity_mps'].min()),
+              float(envelope['velocity_mps'].max()))
+    outside = table['velocity_mps'].map(
+        lambda v: f'the achieved velocity {v:.4f} m/s lies outside the gait '
+                  f"envelope's range [{lo:.4f}, {hi:.4f}] m/s (it is never "
+                  'extrapolated)')
+  envelope_reason = outside.where(~diverged, why_diverged)
+  figure_reason = pd.Series(why_diverged, index=table.index).where(
+      diverged, 'undefined for this episode (its inputs give no number)')
+  reasons = {c: figure_reason for c in evaluation.metric_columns(
+      evaluation.table_joints(table.columns))}
+  reasons['velocity_error_mps'] = figure_reason
+  reasons['envelope_power_w'] = envelope_reason
+  reasons['power_over_envelope'] = envelope_reason
+  return reasons
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,7 +76,10 @@ def run(args: argparse.Namespace) -> int:
   table = ppo_report.evaluate_policy(policy, controller.spec, targets,
                                      envelope, args.seed,
                                      task=arguments.task_spec(args))
-  evaluation.write_table(table, out / ppo_report.RESULTS_CSV)
+  written, notes = unavailable.mark(table, _reasons(table, envelope))
+  evaluation.write_table(written, out / ppo_report.RESULTS_CSV)
+  for line in notes:
+    print(f'snake-suite evaluate: {line}', file=sys.stderr)
   figures.save_figure(ppo_figures.figure3(table, grid, bayesopt),
                       str(out / 'figure3'))
   ppo_row = table.loc[(table['target_velocity_mps']
@@ -67,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
   columns = ['target_velocity_mps', 'velocity_mps', 'velocity_error_mps',
              'power_w', 'envelope_power_w', 'power_over_envelope',
              'p_over_floor']
-  print(table[columns].to_string(index=False, float_format='%.4f'))
+  print(table[columns].to_string(index=False, float_format='%.4f',
+                                 na_rep=unavailable.NOT_AVAILABLE))
   print(json.dumps(summary, indent=2))
   return 0

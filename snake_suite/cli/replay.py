@@ -45,11 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help='the shipped policy (unless --policy) and a gait '
                       "side by side: --gait, --grid, or the shipped grid's "
                       'most efficient gait at v_t')
-  parser.add_argument('--target-velocity', type=arguments.positive_float,
+  parser.add_argument('--target-velocity', type=arguments.target_velocity,
                       default=replay.DEFAULT_TARGET_VELOCITY,
                       help='v_t in m/s')
   parser.add_argument('--seed', type=int, default=0)
-  parser.add_argument('--steps', type=arguments.positive_int, default=None,
+  parser.add_argument('--steps', type=arguments.episode_steps, default=None,
                       help='control steps (default: a whole episode)')
   arguments.add_task_arguments(parser)
   rr.script_add_args(parser)

@@ -23,19 +23,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--quick', action='store_true',
                       help=f'one target, the ranges\' ends, '
                            f'{robustness.QUICK.steps}-step episodes')
-  parser.add_argument('--targets', type=arguments.positive_float_list,
+  parser.add_argument('--targets', type=arguments.target_velocity_list,
                       help='comma-separated target velocities, m/s '
                            f'(default {_text(full.targets)})')
-  parser.add_argument('--frictions', type=arguments.float_list,
-                      help='wheel-floor sliding frictions >= 0 (default '
-                           f'{_text(full.frictions)}; nominal 1.25)')
+  parser.add_argument('--frictions', type=arguments.positive_float_list,
+                      help='wheel-floor sliding frictions > 0 (default '
+                           f'{_text(full.frictions)}; nominal 1.25; on a '
+                           'frictionless floor every episode diverges)')
   parser.add_argument('--mass-scales', type=arguments.positive_float_list,
                       help='mass and inertia factors (default '
                            f'{_text(full.mass_scales)})')
   parser.add_argument('--locked-joints', type=arguments.int_list,
                       help='joints locked from the start, one variant each, '
                            f'head joint 1 (default {_text(full.locked_joints)})')
-  parser.add_argument('--steps', type=arguments.positive_int,
+  parser.add_argument('--steps', type=arguments.episode_steps,
                       help=f'control steps per episode (default {full.steps})')
   parser.add_argument('--skip', type=arguments.non_negative_int,
                       help=f'leading steps left out (default {full.skip})')

@@ -65,9 +65,14 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
   """One flag per PPOConfig field (`--learning-rate`), default = unset."""
   docs = field_docs(ppo.PPOConfig)
   for f in dataclasses.fields(ppo.PPOConfig):
+    # A mutable default (task_kwargs' dict) comes from its factory: f.default
+    # is then dataclasses.MISSING, which would print as an object's repr.
+    default = (f.default_factory() if f.default is dataclasses.MISSING
+               else f.default)
+    shown = json.dumps(default) if isinstance(default, dict) else default
     parser.add_argument('--' + f.name.replace('_', '-'), dest=f.name,
                         type=_PARSERS[f.type], default=None,
-                        help=f'{docs.get(f.name, "")} (default: {f.default})')
+                        help=f'{docs.get(f.name, "")} (default: {shown})')
 
 
 def config_from_args(args: argparse.Namespace):

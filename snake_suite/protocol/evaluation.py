@@ -31,6 +31,7 @@ joints is the evaluated snake's, read from its environment.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import hashlib
 import os
@@ -444,13 +445,15 @@ def read_table(path_or_buffer, required: Sequence[str] | None = None, *,
 
   Raises:
     FileNotFoundError, IsADirectoryError, PermissionError: As `open`.
-    ValueError: With `required`: the file is empty, truncated, not CSV or
-      badly compressed, or not a usable results table. The message names
-      it (and the column).
+    ValueError: With `required`: the file is empty, truncated (a row has
+      fewer fields than the header), not CSV or badly compressed, or not a
+      usable results table. The message names it (and the row or column).
   """
   if required is None:
     return pd.read_csv(path_or_buffer, compression='infer')
   source = _source(path_or_buffer)
+  start = (path_or_buffer.tell() if hasattr(path_or_buffer, 'seekable') and
+           path_or_buffer.seekable() else None)
   try:
     table = pd.read_csv(path_or_buffer, compression='infer')
   except _MISSING_FILE:
@@ -463,7 +466,40 @@ def read_table(path_or_buffer, required: Sequence[str] | None = None, *,
     raise ValueError(f'{source} is not a readable {kind} '
                      f'({type(e).__name__}: {reason}); the file is truncated '
                      'or corrupt: regenerate it or restore a copy.') from e
+  short = _short_row(path_or_buffer, len(table.columns), start)
+  if short is not None:
+    row, found = short
+    raise ValueError(f'{source}: row {row} has {found} of the header\'s '
+                     f'{len(table.columns)} fields: the table is cut short '
+                     f'(truncated mid-row) or damaged, and is not a usable '
+                     f'{kind}; regenerate it or restore a copy.')
   return check_results_table(table, source, required, kind=kind)
+
+
+def _short_row(path_or_buffer, n_fields: int, start: int | None
+               ) -> tuple[int, int] | None:
+  """(row, fields) of the first data row with fewer fields than the header.
+
+  pandas fills a short row's missing fields with NaN, so a file cut
+  mid-row (a full disk, a partial copy) would read as a valid last row
+  with NaN figures. The file is read a second time, each line as one text
+  field (pandas decompresses it as before; `sep` is a byte CSV files do not
+  hold), and every line's fields are counted by the `csv` module. A buffer
+  that cannot seek back to `start`, where the first read began, is not
+  checked.
+  """
+  if not isinstance(path_or_buffer, (str, os.PathLike)):
+    if start is None:
+      return None
+    path_or_buffer.seek(start)
+  lines = pd.read_csv(path_or_buffer, compression='infer', header=None,
+                      sep='\x1f', quoting=csv.QUOTE_NONE, dtype=str,
+                      na_filter=False, skip_blank_lines=True,
+                      keep_default_na=False).iloc[:, 0].tolist()
+  for row, fields in enumerate(csv.reader(lines[1:]), start=1):
+    if len(fields) < n_fields:
+      return row, len(fields)
+  return None
 
 
 def _first_bad(column: pd.Series, ok: np.ndarray) -> str:
@@ -472,14 +508,20 @@ def _first_bad(column: pd.Series, ok: np.ndarray) -> str:
   return f'{column.iloc[i]!r} in row {i + 1}'
 
 
+# Powers, >= 0 by definition (P = sum_j |tau_j dphi_j|), wherever a table
+# has them (the profile columns are added per table).
+_POWER_COLUMNS = ('power_w',)
+
+
 def check_results_table(table: pd.DataFrame, source: str = 'the table',
                         required: Sequence[str] = RESULTS_REQUIRED, *,
                         kind: str = 'results table') -> pd.DataFrame:
   """Checks that `table` is a results table a baseline can be drawn from.
 
   It must have rows and the `required` columns; its number columns (the
-  figures, protocol settings and gait parameters it has) must hold numbers
-  and `diverged` True or False; and at least one row that did not diverge
+  figures, protocol settings and gait parameters it has) must hold numbers,
+  its powers none below 0, and `diverged` True or False in every row (a
+  row cut short has none); and at least one row that did not diverge
   must have finite velocity_mps and power_w. (A few NaN rows are results:
   sets that stood still; a table of nothing else is damage or a failed run.)
 
@@ -518,6 +560,16 @@ def check_results_table(table: pd.DataFrame, source: str = 'the table',
       raise ValueError(f'{source}: column {name} holds non-numbers '
                        f'({_first_bad(column, ok)}); the file is damaged or '
                        f'not a {kind}.')
+  for name in (*_POWER_COLUMNS, *profile_columns(table_joints(table.columns))):
+    if name not in table.columns:
+      continue
+    values = pd.to_numeric(table[name]).to_numpy(np.float64)
+    ok = ~(values < 0)  # NaN is not negative: a set that stood still.
+    if not ok.all():
+      raise ValueError(f'{source}: column {name} holds a negative power '
+                       f'({_first_bad(table[name], ok)}); power is the sum '
+                       'of |torque x joint speed| and never negative, so the '
+                       f'file is damaged or not a {kind}.')
   diverged = np.zeros(len(table), bool)
   if 'diverged' in table.columns:
     column = table['diverged']

@@ -28,15 +28,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
+import warnings
 from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, unavailable
 from snake_suite.reporting import figures, parallel, ppo_figures
-from snake_suite.utils import locks
+from snake_suite.utils import fileio, locks
 
 __all__ = ['RESULTS_CSV', 'FIGURE_STEM', 'COLUMNS', 'NOMINAL', 'Settings',
     'FULL', 'QUICK', 'Variant', 'variants', 'best_gait_specs',
@@ -48,6 +49,8 @@ COLUMNS = ('controller', 'spec', 'variant', 'value', 'target_velocity_mps',
            'velocity_mps', 'tracking_error_mps', 'power_w', 'diverged',
            'steps', 'skip', 'seed')
 NOMINAL = 'nominal'
+# The figures a diverged episode lacks (written 'n/a', `unavailable.mark`).
+_FIGURE_COLUMNS = ('velocity_mps', 'tracking_error_mps', 'power_w')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +63,16 @@ class Settings:
   locked_joints: tuple[int, ...]  # 1..n_joints, head joint 1
   steps: int
   skip: int
+
+  def __post_init__(self):
+    # On a frictionless floor the wheels have no grip and every episode
+    # diverges (PPO and the gait sets alike): rows of NaN, not a result.
+    bad = [f for f in self.frictions if not f > 0]
+    if bad:
+      raise ValueError(f'floor frictions must be > 0 (--frictions), got '
+                       f'{", ".join(f"{f:g}" for f in bad)}: on a '
+                       'frictionless floor the simulation diverges in every '
+                       'episode.')
 
 
 # The default: the authors' friction down to about half, +-50 % mass, the
@@ -259,8 +272,22 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
   if grid is None:
     grid = tables.load_baseline_table('grid')
   with locks.folder_lock(out):
+    # A run killed mid-write left its temporary files: clear them (the
+    # writers are atomic, so nothing else is torn).
+    fileio.remove_torn_writes(out)
     table = evaluate_robustness(settings, grid, controller, seed, workers,
                                 progress)
-    evaluation.write_table(table, out / RESULTS_CSV)
+    diverged = table['diverged'].astype(bool)
+    written, notes = unavailable.mark(table, {
+        column: 'the simulation diverged on this robot, so the episode has '
+                'no figures' for column in _FIGURE_COLUMNS})
+    evaluation.write_table(written, out / RESULTS_CSV)
     figures.save_figure(figure(table), str(out / FIGURE_STEM))
+  if diverged.any():
+    which = ', '.join(dict.fromkeys(
+        f'{c} on {v}={x:g}' if v != NOMINAL else f'{c} on {v}'
+        for c, v, x in table.loc[diverged, ['controller', 'variant',
+                                            'value']].itertuples(index=False)))
+    warnings.warn(f'{int(diverged.sum())} of {len(table)} episodes diverged '
+                  f'({which}); {"; ".join(notes)}.', stacklevel=2)
   return table

@@ -17,6 +17,11 @@ released once the last of them has exited too (exec'd programs, such as
 Ray's workers, do not inherit it). flock is advisory and local: it guards
 against our own processes on one machine, not against other programs or
 against two machines sharing a network file system.
+
+The lock file is opened with `O_NOFOLLOW` and must be a regular file with
+one link: the holder truncates it and writes its PID, so a `.lock` planted
+as a symbolic or hard link to another file (or a FIFO or device) would
+otherwise clobber that file. Such a `.lock` is refused, naming it.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import errno
 import fcntl
 import os
 import pathlib
+import stat
 from typing import Iterator
 
 LOCK_FILE = '.lock'
@@ -38,6 +44,48 @@ class FolderLockedError(ValueError):
   A ValueError, like the other "this folder cannot be used" errors of the
   searches, so that the command line prints it as one line.
   """
+
+
+class UnsafeLockFileError(ValueError):
+  """`FOLDER/.lock` is not a plain file of its own: it is left untouched."""
+
+
+# O_NOFOLLOW: a symbolic link is refused (ELOOP), never followed. O_NONBLOCK:
+# opening a FIFO planted as the lock never waits for a writer (it is then
+# refused as not a regular file; for a regular file the flag does nothing).
+_OPEN_FLAGS = (os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW |
+               os.O_NONBLOCK)
+
+
+def _open_lock_file(path: pathlib.Path) -> int:
+  """A descriptor of `path`, created if needed, only if it is safe to write.
+
+  Raises:
+    UnsafeLockFileError: `path` is a symbolic link, a hard link to another
+      file, a folder or anything but a regular file; nothing is written.
+  """
+  refuse = (f'{path} is not a lock file of this project ({{}}); it was '
+            'left untouched: remove it (check what it points to first) and '
+            'rerun.')
+  try:
+    fd = os.open(path, _OPEN_FLAGS, _FILE_MODE)
+  except OSError as e:
+    if e.errno == errno.ELOOP:
+      raise UnsafeLockFileError(refuse.format(
+          f'a symbolic link to {os.readlink(path)}')) from None
+    if e.errno == errno.EISDIR:
+      raise UnsafeLockFileError(refuse.format('a folder')) from None
+    raise
+  info = os.fstat(fd)
+  problem = None
+  if not stat.S_ISREG(info.st_mode):
+    problem = 'not a regular file'
+  elif info.st_nlink != 1:
+    problem = f'a hard link: {info.st_nlink} names share its contents'
+  if problem:
+    os.close(fd)
+    raise UnsafeLockFileError(refuse.format(problem))
+  return fd
 
 
 def _holder(fd: int) -> str:
@@ -60,12 +108,13 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[pathlib.Path]:
   Raises:
     FolderLockedError: Another process holds the lock; the message names
       the folder and that process's PID. Raised at once: never waits.
+    UnsafeLockFileError: `FOLDER/.lock` is a link or not a regular file.
   """
   folder = pathlib.Path(folder)
   folder.mkdir(parents=True, exist_ok=True)
   path = folder / LOCK_FILE
   while True:
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, _FILE_MODE)
+    fd = _open_lock_file(path)
     try:
       fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as e:
