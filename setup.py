@@ -46,13 +46,19 @@ setup(
         'optuna>=4.0',
         'greenlet>=3.0',
         'pandas>=2.0',
+        # Bootstrap confidence intervals of the replicated protocol.
+        'scipy>=1.11',
     ],
     extras_require={
         'test': ['pytest>=8', 'ruff>=0.6', 'gymnasium>=1.0', 'imageio>=2.30',
-                 'imageio-ffmpeg>=0.5', 'ray>=2.9', 'stable-baselines3>=2.3'],
+                 'imageio-ffmpeg>=0.5', 'ray>=2.9', 'stable-baselines3>=2.3',
+                 'tensorboard>=2.14'],
         'ray': ['ray>=2.9'],
         'gym': ['gymnasium>=1.0'],
+        # Gymnasium's RecordVideo also needs moviepy, left out here: it
+        # caps pillow below 12, which would move the whole lock.
         'video': ['imageio>=2.30', 'imageio-ffmpeg>=0.5'],
+        'tensorboard': ['tensorboard>=2.14'],
         'bench': ['stable-baselines3>=2.3', 'gymnasium>=1.0'],
     },
     entry_points={'console_scripts': ['snake-suite=snake_suite.cli:main']},

@@ -17,7 +17,10 @@ Objective (`--objective`):
   the penalty are capped to it, so the GP never sees inf.
 * 'velocity', what the authors' code actually returned to its optimiser:
   the mean velocity of the head towards its target point
-  (`head_progress_mps`, their velocity), maximised. Diverged gaits score 0.
+  (`head_progress_mps`, from fresh positions), maximised; or
+  'authors_velocity', the same read as their code read it
+  (`authors_velocity_mps`, the step's end one substep stale: exactly what
+  their optimiser was given). Diverged gaits score 0.
 
 Choices:
 * Library: Optuna's `GPSampler` (a Gaussian process with log EI, fitted by
@@ -75,8 +78,9 @@ N_GUIDED = 100  # the paper's exploitation samples per trial.
 OPTIMISED = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
 # Objective name -> result column. All but 'velocity' are minimised.
 OBJECTIVES = {'appv': 'appv_j_per_m', 'cot': 'cot',
-              'p_over_floor': 'p_over_floor', 'velocity': 'head_progress_mps'}
-MAXIMISED = ('velocity',)
+              'p_over_floor': 'p_over_floor', 'velocity': 'head_progress_mps',
+              'authors_velocity': 'authors_velocity_mps'}
+MAXIMISED = ('velocity', 'authors_velocity')
 MIN_PROGRESS_MPS = 0.005  # below this a gait counts as not moving forward.
 # Finite stand-ins for "no progress", above every forward gait's value: on
 # the authors' robot the gaits draw up to ~200 W, so at 5 mm/s APPV stays

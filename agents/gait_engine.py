@@ -25,22 +25,27 @@ simulation trips a MuJoCo instability warning stops there and is flagged
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import hashlib
+import json
 import os
+import pathlib
 from typing import Mapping
 
 import mujoco
 import numpy as np
 import pandas as pd
+import tqdm
 from mujoco import rollout as mj_rollout
 
 from snake_suite.agents import gait
 from snake_suite.physics import kinematics
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, replicates
 from snake_suite.tasks import snake
-from snake_suite.utils import timing
+from snake_suite.utils import fileio, locks, timing
 
 __all__ = ['DEFAULT_THREADS', 'DEFAULT_CHUNK', 'CONTROLLER', 'BatchedEngine',
-    'parameter_arrays', 'bench_params', 'benchmark']
+    'parameter_arrays', 'bench_params', 'benchmark', 'evaluate_replicates']
 
 DEFAULT_THREADS = 2  # the cores of the reference machine.
 DEFAULT_CHUNK = 32  # parameter sets simulated side by side.
@@ -70,24 +75,27 @@ class _Ids:
                        'be the model\'s only ones, in joint order.')
 
 
-# Robustness options that draw per episode or act mid-episode: the engine
-# steps every set from one copy of the first episode's model and state.
-_PER_EPISODE = ('initial_joint_noise', 'initial_heading')
+# Options that only set the initial state: every set starts from the draw
+# of the engine's seed, exactly as `evaluation.evaluate(seed=...)` does for
+# one set (its one episode is the environment's first). The replicates of
+# the protocol (`protocol.replicates`) are one engine per seed.
+_INITIAL_STATE = ('initial_joint_noise', 'initial_heading')
 
 
 def _check_engine_options(task) -> None:
   """Refuses task options the engine would silently get wrong.
 
   Fixed friction, mass or damping values and damage from step 0 are part
-  of the first episode's model, which every set shares; a range, an
-  initial perturbation or damage at a later step is not.
+  of the first episode's model, which every set shares, and the initial
+  perturbations are the seed's first draw, shared likewise; a range of a
+  model constant or damage at a later step is not.
 
   Raises:
     ValueError: Naming the option, and what runs it instead.
   """
   options = getattr(task, 'robustness_options', None) or {}
   bad = [name for name, value in options.items() if value is not None and (
-      name in _PER_EPISODE or isinstance(value, tuple) and name != (
+      name not in _INITIAL_STATE and isinstance(value, tuple) and name != (
           'damaged_joints'))]
   if any(d.from_step > 0 for d in options.get('damaged_joints') or ()):
     bad.append('damaged_joints (from_step > 0)')
@@ -237,7 +245,9 @@ class BatchedEngine:
 
     Returns:
       (velocity (batch, steps) m/s, head_progress (batch, steps) m/s,
-      joint_power (batch, steps, n_joints) W, diverged (batch,) bool).
+      joint_power (batch, steps, n_joints) W, diverged (batch,) bool,
+      authors_velocity (batch, steps) m/s: the authors' reading, see
+      `snake_suite.tasks.snake`).
     """
     if self._closed:
       raise RuntimeError('BatchedEngine.simulate called after close().')
@@ -248,6 +258,7 @@ class BatchedEngine:
     steps = self._steps
     velocity = np.full((batch, steps), np.nan)
     head_progress = np.full((batch, steps), np.nan)
+    authors_velocity = np.full((batch, steps), np.nan)
     joint_power = np.full((batch, steps, n_joints), np.nan)
     alive = np.ones(batch, dtype=bool)
     # What the next step starts from, gathered per set after each step.
@@ -256,6 +267,8 @@ class BatchedEngine:
     xmat = np.empty((batch, 9))
     root = np.empty((batch, 2))
     signed = np.empty((batch, n_sub, model.nv))  # tau * dq of every dof.
+    stale = np.empty((batch, 2))  # the head centre the authors read.
+    centre_site = int(ids.sites[2])
     n_warnings = len(datas[0].warning.number) if datas else 0
     warnings = np.empty((batch, n_warnings), dtype=np.int64)
     com_slice, root_id, site_ids = ids.com, ids.root, ids.sites
@@ -277,7 +290,7 @@ class BatchedEngine:
           continue
         data = datas[b]
         data.ctrl[:] = ctrl[b]  # actuators are the snake's, in joint order.
-        snake.step_substeps(model, data, signed[b])
+        snake.step_substeps(model, data, signed[b], centre_site, stale[b])
         gather(b, data)
 
     slices = [range(lo, hi) for lo, hi in _split(batch, self._nthread)]
@@ -304,11 +317,13 @@ class BatchedEngine:
           start_com, com, unit, self._dt)[alive]
       head_progress[alive, k] = kinematics.head_progress(
           start_centre, sites[:, 2, :2], target, self._dt)[alive]
+      authors_velocity[alive, k] = kinematics.head_progress(
+          start_centre, stale, target, self._dt)[alive]
       joint_power[alive, k] = snake.substep_mean_power(
           signed[alive][:, :, ids.dof])
       if not alive.any():
         break
-    return velocity, head_progress, joint_power, ~alive
+    return velocity, head_progress, joint_power, ~alive, authors_velocity
 
   def evaluate(self, params: pd.DataFrame | Mapping, *,
                allow_out_of_range: bool = False) -> pd.DataFrame:
@@ -335,9 +350,10 @@ class BatchedEngine:
     frames = []
     for start in range(0, n_sets, self._chunk_size):
       chunk = {k: v[start:start + self._chunk_size] for k, v in flat.items()}
-      velocity, progress, joint_power, diverged = self.simulate(chunk)
+      velocity, progress, joint_power, diverged, authors = self.simulate(
+          chunk)
       figures = evaluation.summarise(velocity, joint_power, self._skip,
-                                     self._constants, progress)
+                                     self._constants, progress, authors)
       frames.append(pd.DataFrame(
           {k: np.where(diverged, np.nan, v) for k, v in figures.items()}
       ).assign(diverged=diverged))
@@ -354,6 +370,105 @@ class BatchedEngine:
     results['steps'], results['skip'], results['seed'] = (
         self._steps, self._skip, self._seed)
     return pd.concat([table, results], axis=1)
+
+
+REPLICATE_TABLE = 'replicate_seed{seed}.csv.gz'  # one per seed, atomic.
+REPLICATE_SETTINGS = 'replicates.json'
+
+
+def evaluate_replicates(params: pd.DataFrame | Mapping,
+                        replicate_set: replicates.Replicates = (
+                            replicates.REPORT), *,
+                        steps: int = evaluation.EPISODE_STEPS,
+                        skip: int = evaluation.SKIP_STEPS,
+                        nthread: int = DEFAULT_THREADS,
+                        task_kwargs: Mapping | None = None,
+                        chunk_size: int = DEFAULT_CHUNK,
+                        out_dir: str | os.PathLike | None = None,
+                        allow_out_of_range: bool = False,
+                        progress: bool = False) -> pd.DataFrame:
+  """Every parameter set on every replicate of the protocol.
+
+  One engine per replicate seed: its sets all start from that seed's
+  perturbed state, so row (set, seed) equals `evaluation.evaluate` of that
+  set with that seed and the replicates' task options.
+
+  Args:
+    params: Gait parameter sets, as `BatchedEngine.evaluate` takes them.
+    replicate_set: The seeds and perturbation (`protocol.replicates`).
+    steps, skip, nthread, task_kwargs, chunk_size: As `BatchedEngine`.
+    out_dir: If given, each seed's rows are written there atomically
+      (`replicate_seed<S>.csv.gz`) and a rerun with the same sets and
+      settings reuses them: a killed run loses at most the seed in flight.
+      One process per folder (`locks.folder_lock`).
+    allow_out_of_range: As `BatchedEngine.evaluate`.
+    progress: Show a progress bar over the seeds.
+
+  Returns:
+    The rows of all seeds, seed by seed, each with `replicate` (0..k-1)
+    beside its `seed`.
+
+  Raises:
+    ValueError: Invalid arguments, or `out_dir` holds a run with other
+      sets or settings (named).
+  """
+  columns = parameter_arrays(params)
+  table = pd.DataFrame({gait.PARAMETER_COLUMNS[k]: v
+                        for k, v in columns.items()})
+  kwargs = replicate_set.task_kwargs(task_kwargs)
+  if not len(table):  # nothing to simulate (an empty envelope, say).
+    return pd.DataFrame(columns=['replicate', *table.columns, 'convention',
+                                 *evaluation.RESULT_COLUMNS])
+  settings = {'replicates': replicate_set.as_dict(), 'steps': steps,
+              'skip': skip, 'task_kwargs': kwargs,
+              'sets_sha256': hashlib.sha256(pd.util.hash_pandas_object(
+                  table, index=False).to_numpy().tobytes()).hexdigest()}
+  folder = None if out_dir is None else pathlib.Path(out_dir)
+  lock = (contextlib.nullcontext() if folder is None
+          else locks.folder_lock(folder))
+  frames = []
+  with lock:
+    if folder is not None:
+      _check_replicate_settings(folder, settings)
+    for r, seed in enumerate(tqdm.tqdm(replicate_set.seeds,
+                                       desc='replicates',
+                                       unit='seed', disable=not progress)):
+      path = (None if folder is None
+              else folder / REPLICATE_TABLE.format(seed=seed))
+      if path is not None and path.exists():
+        rows = evaluation.read_table(path, evaluation.RESULTS_REQUIRED,
+                                     kind='replicate table')
+      else:
+        with BatchedEngine(nthread=nthread, steps=steps, skip=skip,
+                           seed=seed, task_kwargs=kwargs,
+                           chunk_size=chunk_size) as engine:
+          rows = engine.evaluate(table,
+                                 allow_out_of_range=allow_out_of_range)
+        rows.insert(0, 'replicate', r)
+        if path is not None:
+          evaluation.write_table(rows, path)
+      frames.append(rows)
+  return pd.concat(frames, ignore_index=True)
+
+
+def _check_replicate_settings(folder: pathlib.Path, settings: dict) -> None:
+  """Writes the run's settings, or refuses a folder holding another run's."""
+  path = folder / REPLICATE_SETTINGS
+  text = json.dumps(settings, indent=2, sort_keys=True) + '\n'
+  if not path.exists():
+    fileio.write_text(path, text)
+    return
+  try:
+    stored = json.loads(path.read_text())
+  except (OSError, ValueError) as e:
+    raise ValueError(f'{path} is not readable ({e}); restore it or use a '
+                     'new folder.') from None
+  if stored != json.loads(text):
+    changed = sorted(k for k in set(stored) | set(settings)
+                     if stored.get(k) != json.loads(text).get(k))
+    raise ValueError(f'{folder} holds a replicate run with other '
+                     f'{", ".join(changed)}; use a new folder or the same '
+                     'sets and settings.')
 
 
 def _split(n: int, parts: int) -> list[tuple[int, int]]:

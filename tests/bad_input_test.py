@@ -458,14 +458,11 @@ API_CASES = [
             total_timesteps=10**30), ValueError,
         ('total_timesteps', 'MAX_TOTAL_TIMESTEPS')),
         id='i16-config-timesteps-1e30'),
-    # Item 11: the check belongs in TrackVelocity.__init__ (tasks/snake.py,
-    # owned by another engineer); remove the mark once it is there.
     *[pytest.param(Api(lambda f, dt=dt: suite.load(
         'snake', 'track_velocity', task_kwargs={'control_timestep': dt}),
-        ValueError, ('control_timestep',)),
-        marks=pytest.mark.xfail(strict=True, reason='needs the check in '
-                                'tasks/snake.py (issue 22, item 11)'),
-        id=f'i11-control-timestep-{dt:g}') for dt in (0.0, 1e-9)],
+        ValueError, ('control_timestep', 'physics_timestep')),
+        id=f'i11-control-timestep-{dt:g}') for dt in (0.0, 1e-9,
+                                                      float('nan'))],
 ]
 
 

@@ -11,7 +11,9 @@ from snake_suite.protocol.envelope import default_envelope, envelope_power_at
 def test_grid_table_is_the_full_table1_grid():
   grid = tables.load_baseline_table('grid')
   assert len(grid) == 6480
-  assert set(evaluation.RESULT_COLUMNS) <= set(grid.columns)
+  # Computed before the authors' reading was a column (LATER_COLUMNS).
+  assert set(evaluation.RESULT_COLUMNS) - set(evaluation.LATER_COLUMNS) <= (
+      set(grid.columns))
   for name, column in gait.PARAMETER_COLUMNS.items():
     np.testing.assert_allclose(sorted(grid[column].unique()),
                                gait.TABLE1_VALUES[name])

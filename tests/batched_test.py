@@ -57,7 +57,7 @@ def test_engines_agree_on_every_figure(convention, task_kwargs):
 def test_engines_agree_step_by_step():
   params = dict(omega=2.0, y=0.3, amplitude_deg=120.0, lambda_deg=80.0)
   with gait_engine.BatchedEngine(nthread=1, steps=STEPS, skip=SKIP) as engine:
-    velocity, progress, joint_power, diverged = engine.simulate(
+    velocity, progress, joint_power, diverged, authors = engine.simulate(
         gait.check_parameters(*[np.array([v]) for v in params.values()]))
   env = evaluation.make_environment(steps=STEPS)
   policy, timestep = GaitEquation(**params), env.reset()
@@ -67,6 +67,8 @@ def test_engines_agree_step_by_step():
                                            rel=1e-9, abs=1e-14)
     assert progress[0, k] == pytest.approx(env.task.last_head_progress,
                                            rel=1e-9, abs=1e-14)
+    assert authors[0, k] == pytest.approx(env.task.last_authors_velocity,
+                                          rel=1e-9, abs=1e-14)
     np.testing.assert_allclose(joint_power[0, k], env.task.last_joint_power,
                                rtol=1e-9, atol=1e-14)
   assert not diverged[0]
@@ -153,7 +155,7 @@ def test_bad_inputs_are_named():
 
 
 @pytest.mark.parametrize('options', [
-    {'mass_scale': (0.8, 1.2)}, {'initial_heading': 0.1},
+    {'mass_scale': (0.8, 1.2)}, {'floor_friction': (0.5, 1.0)},
     {'damaged_joints': [{'joint': 2, 'mode': 'locked', 'from_step': 5}]}])
 def test_engine_refuses_options_it_would_get_wrong(options):
   with pytest.raises(ValueError, match='batched gait engine cannot run'):

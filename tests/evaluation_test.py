@@ -92,7 +92,8 @@ def test_protocol_arguments_are_checked():
 
 def test_rows_and_tables_round_trip_exactly(tmp_path):
   result = evaluation.EvalResult(
-      velocity_mps=0.1 + 1e-17, head_progress_mps=0.2 / 3, power_w=1 / 3,
+      velocity_mps=0.1 + 1e-17, head_progress_mps=0.2 / 3,
+      authors_velocity_mps=0.05, power_w=1 / 3,
       power_profile_w=(0.1,) * 8,
       normalised_power=2.0 ** -40, appv_j_per_m=np.inf, cot=np.nan,
       p_over_floor=12.5, diverged=False, target_velocity_mps=0.15, steps=10,
@@ -122,7 +123,8 @@ def test_default_snake_columns_are_the_shipped_ones():
   profile = tuple(f'power_j{j}_w' for j in range(1, 9))
   assert evaluation.PROFILE_COLUMNS == profile
   assert evaluation.RESULT_COLUMNS == (
-      'controller', 'velocity_mps', 'head_progress_mps', 'power_w') + (
+      'controller', 'velocity_mps', 'head_progress_mps',
+      'authors_velocity_mps', 'power_w') + (
           profile) + ('normalised_power', 'appv_j_per_m', 'cot',
                       'p_over_floor', 'diverged', 'target_velocity_mps',
                       'steps', 'skip', 'seed')

@@ -62,3 +62,36 @@ def test_shipped_comparison_is_the_readme_table():
   assert np.isfinite(table[['v_max_ratio', 'p_per_v_ratio']]).all().all()
   row = table.set_index('band').loc[4]
   assert row.authors_v_max_mps == pytest.approx(0.1952, abs=1e-4)
+
+
+def test_initial_sets_are_their_seeded_draws():
+  """bayes_opt >= 1.0: per point, one uniform draw per key, keys sorted
+  (alpha_deg, lambda_deg, w_para, y_para), from RandomState(1)."""
+  from snake_suite.benchmarks import validation
+  rng = np.random.RandomState(1)
+  first = [rng.uniform(40, 130), rng.uniform(40, 190), rng.uniform(1.0, 1.25),
+           rng.uniform(0.1, 0.5)]
+  sets = validation.initial_sets(4)
+  assert len(sets) == 10 and list(sets['evaluation']) == list(range(10))
+  row = sets.iloc[0]
+  assert [row['amplitude_deg'], row['lambda_deg'], row['omega'],
+          row['y']] == first
+  assert sets['omega'].between(1.0, 1.25).all()
+  old = validation.initial_sets(4, order='bayes_opt_0.6')
+  assert not np.allclose(old['omega'], sets['omega'])
+  with pytest.raises(ValueError, match='order must be one of'):
+    validation.initial_sets(4, order='reversed')
+
+
+def test_per_set_validation_pairs_each_set_with_its_log_row(tmp_path):
+  from snake_suite.benchmarks import validation
+  from snake_suite.protocol import replicates
+  sets, bands = validation.per_set(
+      bands=(4,), replicate_set=replicates.Replicates(k=2), steps=60,
+      skip=10, out_dir=tmp_path, progress=False)
+  assert len(sets) == 10 and (sets['replicates'] == 2).all()
+  logs = validation.authors_logs()
+  logged = logs[(logs['band'] == 4) & (logs['evaluation'] < 10)]
+  np.testing.assert_array_equal(sets['v_log_mps'], logged['velocity'])
+  assert np.isfinite(sets['v_ratio']).all()
+  assert list(bands['band']) == [4] and -1 <= bands['spearman_v'][0] <= 1

@@ -71,7 +71,7 @@ def test_trajectories_equal_single_envs(mode, nthread):
 
 def _task_figures(task):
   return (task.last_power, task.last_velocity, task.last_head_progress,
-          task.step_count, tuple(task.last_joint_power),
+          task.last_authors_velocity, task.step_count, tuple(task.last_joint_power),
           tuple(task.target_point), task.target_velocity)
 
 
@@ -213,6 +213,7 @@ ROBUST = {'episode_steps': EPISODE, 'floor_friction': (0.8, 1.2),
 
 @pytest.mark.parametrize('task,kwargs', [
     ('track_velocity', ROBUST), ('track_velocity_torque', KWARGS),
+    ('track_velocity', {**KWARGS, 'reward_velocity': 'authors'}),
     ('track_velocity_wheelless', KWARGS)])
 def test_batched_step_equals_single_envs(task, kwargs):
   """The other velocity tasks, and draws, a perturbed start and damage

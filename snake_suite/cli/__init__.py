@@ -28,6 +28,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
                          'or a montage'),
     'reproduce': ('reproduce', "reproduce the paper's comparison, claims "
                                'and figures'),
+    'replicates': ('replicates', 'the comparison and claims on replicate '
+                                 'episodes, with confidence intervals '
+                                 '(resumable)'),
     'robustness': ('robustness', 'the controllers on changed robots: '
                                  'friction, mass, a locked joint'),
     'grid-search': ('grid_search', "grid search over the gait equation's "

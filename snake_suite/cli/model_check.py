@@ -6,6 +6,7 @@ import argparse
 
 from snake_suite.benchmarks import model_check
 from snake_suite.cli import CommandError, arguments
+from snake_suite.protocol import evaluation
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,6 +14,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="run the authors' BO protocol (bands 0, 3, 4, 8; "
                            '10 + 100 evaluations; maximised velocity) and '
                            'compare with their logs')
+  parser.add_argument('--per-set-only', action='store_true',
+                      help='with --against-authors: only the per-set '
+                           'validation of their seeded initial points '
+                           '(4 bands x 10 sets x K replicates), not their '
+                           'BO protocol')
   parser.add_argument('--out', default='runs/authors_check',
                       help='folder of the --against-authors run (resumable)')
   parser.add_argument('--steps', type=arguments.positive_int, default=600,
@@ -24,11 +30,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
   if args.against_authors:
+    import pathlib
+
     from snake_suite.benchmarks import validation
-    table = validation.run(args.out)
-    if table is None:
-      print(f'partial run saved in {args.out}; rerun to resume.')
+    from snake_suite.utils import fileio
+    out = pathlib.Path(args.out)
+    sets, bands = validation.per_set(out_dir=out / 'per_set')
+    evaluation.write_table(sets, out / 'per_set.csv')
+    print('Per set (their BO\'s seeded initial points, replicated, in '
+          'their velocity reading):')
+    print(validation.format_per_set(bands))
+    fileio.write_text(out / 'per_set_bands.md',
+                      validation.format_per_set(bands) + '\n')
+    if args.per_set_only:
       return 0
+    table = validation.run(str(out / 'bo'))
+    if table is None:
+      print(f'partial BO run saved in {out / "bo"}; rerun to resume.')
+      return 0
+    print('\nPer band (their BO protocol on this model, fastest gaits):')
     print(validation.format_table(table))
     return 0
   if args.steps < 50 or args.gaits < 3:

@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--seed', type=int, default=0)
   parser.add_argument('--no-record', action='store_true',
                       help='skip the Rerun recording')
+  parser.add_argument('--no-replicates', action='store_true',
+                      help='skip re-simulating the shipped replicated '
+                           'comparison (K episodes per target; about 5 min '
+                           'of the quick path)')
   parser.add_argument('--quiet', action='store_true', help='no progress bars')
 
 
@@ -58,12 +62,54 @@ def run(args: argparse.Namespace) -> int:
   comparison = pd.read_csv(out / reproduce.COMPARISON_CSV)
   print(reproduce.format_comparison(comparison))
   low, high = summary['paper_saving_pct']
+  saving = summary['saving_pct']
+  saving_text = (f'{saving:.0f} %' if saving is not None and saving == saving
+                 else "n/a (PPO's velocity lies outside the gait envelope)")
   print(f"\nSaving at {summary['target_velocity_mps']:.3f} m/s: "
-        f"{summary['saving_pct']:.0f} % (paper: {low:.0f}-{high:.0f} %). "
+        f'{saving_text} (paper: {low:.0f}-{high:.0f} %). '
         f'Report: {out / "report.md"}')
+  if not (args.full or args.no_replicates or args.budget != 'paper'
+          or args.controller != 'ppo:pretrained'):
+    _check_replicates(out, progress)
   if args.tasks == 'all':
     _reproduce_tasks(out)
   return 0
+
+
+def _check_replicates(out: pathlib.Path, progress: bool) -> None:
+  """Re-simulates the shipped replicated comparison; says per figure
+  whether it reproduced (bit for bit under the lock, else within its CI)."""
+  from snake_suite.reporting import replicated
+  from snake_suite.utils import fileio, versions
+  checks, info = replicated.check_shipped(progress=progress)
+  checks.to_csv(out / 'replicated_check.csv', index=False)
+  running = versions.environment()
+  lines = ['', '## Replicated comparison (95 % CIs)', '',
+           f"Shipped with: {info['shipped_versions'] or 'versions unknown'}",
+           f'Running:      {running}']
+  if info['versions'] == versions.SAME:
+    lines.append('Same versions (the lock): every figure must reproduce '
+                 'bit for bit.')
+  elif info['versions'] == versions.UNKNOWN:
+    lines.append('The shipped run has no version metadata (versions '
+                 'unknown): figures are compared within their CIs only.')
+  else:
+    lines.append(f"Other versions ({'; '.join(info['changed'])}): figures "
+                 'are compared within their CIs, not bit for bit.')
+  counts = ', '.join(f'{n} {status}' for status, n in
+                     sorted(info['counts'].items()))
+  lines += [f'Figures checked: {len(checks)}: {counts}.', '',
+            replicated.format_claims(info['claims'])]
+  differing = checks[checks['status'] == replicated.DIFFERS]
+  for _, row in differing.head(10).iterrows():
+    lines.append(f"differs: {row['figure']} at {row['target_velocity_mps']:g}"
+                 f" m/s ({row['scale']} scale): shipped {row['shipped']!r}, "
+                 f"fresh {row['fresh']!r}")
+  text = '\n'.join(lines)
+  print(text)
+  report = out / 'report.md'
+  previous = report.read_text() if report.exists() else ''
+  fileio.write_text(report, previous + text + '\n')
 
 
 def _reproduce_tasks(out: pathlib.Path) -> None:

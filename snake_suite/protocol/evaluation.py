@@ -7,8 +7,14 @@ remaining steps give:
   velocity_mps    mean of the task's per-step progress velocity (centre of
                   mass displacement along the tail-to-head heading, per
                   second; `TrackVelocity.last_velocity`),
-  head_progress_mps  mean of the authors' velocity, the head's approach to
-                  a point 2 m ahead (`TrackVelocity.last_head_progress`),
+  head_progress_mps  mean of the head's approach to the authors' target
+                  point 2 m ahead, from fresh positions
+                  (`TrackVelocity.last_head_progress`),
+  authors_velocity_mps  the same approach read as the authors' code read
+                  it, the step's end one substep stale: the scale of every
+                  velocity in the paper and their logs
+                  (`TrackVelocity.last_authors_velocity`; the readings are
+                  defined in `snake_suite.tasks.snake`),
   power_w         mean total actuator power P = sum_j |tau_j dphi_j|,
   power_j<i>_w    the power profile P_bar_1..N (head joint first),
   normalised_power  P_hat of the mean power,
@@ -56,7 +62,8 @@ __all__ = ['EPISODE_STEPS', 'SKIP_STEPS', 'profile_columns', 'table_joints',
     'protocol_constants', 'check_protocol', 'make_environment',
     'model_fingerprint', 'summarise', 'EvalResult', 'evaluate',
     'record_actions', 'results_table', 'write_table', 'read_table',
-    'RESULTS_REQUIRED', 'check_results_table']
+    'RESULTS_REQUIRED', 'check_results_table', 'LATER_COLUMNS',
+    'READING_COLUMNS', 'reading_column']
 
 EPISODE_STEPS = 1000  # the paper's test run.
 SKIP_STEPS = 200  # steps of acceleration left out.
@@ -84,7 +91,8 @@ def table_joints(columns: Iterable[str]) -> int:
 
 def metric_columns(n_joints: int) -> tuple[str, ...]:
   """The figures of a snake with `n_joints` joints, in table order."""
-  return (('velocity_mps', 'head_progress_mps', 'power_w') +
+  return (('velocity_mps', 'head_progress_mps', 'authors_velocity_mps',
+           'power_w') +
           profile_columns(n_joints) +
           ('normalised_power', 'appv_j_per_m', 'cot', 'p_over_floor'))
 
@@ -102,6 +110,21 @@ N_JOINTS = 8
 PROFILE_COLUMNS = profile_columns(N_JOINTS)
 METRIC_COLUMNS = metric_columns(N_JOINTS)
 RESULT_COLUMNS = result_columns(N_JOINTS)
+# Figures added after the shipped grid and BO search tables were computed
+# (they are bit-identical under the lock, so they were not recomputed for
+# a column): tables may lack them, and readers treat them as optional.
+LATER_COLUMNS = ('authors_velocity_mps',)
+# A velocity reading (`snake.VELOCITY_READINGS`) -> its table column.
+READING_COLUMNS = {'com_progress': 'velocity_mps',
+                   'head_progress': 'head_progress_mps',
+                   'authors': 'authors_velocity_mps'}
+
+
+def reading_column(reading: str) -> str:
+  """The table column of a velocity reading; ValueError naming the valid
+  readings for another name."""
+  snake.check_reading(reading, 'reading')
+  return READING_COLUMNS[reading]
 
 
 Policy = Callable[[dm_env.TimeStep], np.ndarray]
@@ -207,7 +230,8 @@ def _ratio(numerator: np.ndarray, denominator: np.ndarray) -> np.ndarray:
 
 def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
               skip: int, constants: ProtocolConstants,
-              step_head_progress: np.ndarray | None = None
+              step_head_progress: np.ndarray | None = None,
+              step_authors_velocity: np.ndarray | None = None
               ) -> dict[str, np.ndarray]:
   """The protocol's figures from per-step data (vectorised over a batch).
 
@@ -218,8 +242,9 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
       (..., steps, n_joints).
     skip: Leading steps to leave out.
     constants: See `protocol_constants`.
-    step_head_progress: The authors' velocity of each step, like
+    step_head_progress: The head's progress velocity of each step, like
       `step_velocity`; NaN figures if None.
+    step_authors_velocity: The authors' reading of each step, likewise.
 
   Returns:
     A dict from each metric name (`metric_columns(constants.n_joints)`: one
@@ -229,11 +254,14 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
     ValueError: The power has another number of joints than the snake.
   """
   velocity = np.asarray(step_velocity, dtype=np.float64)[..., skip:].mean(-1)
-  if step_head_progress is None:
-    head_progress = np.full(np.shape(velocity), np.nan)
-  else:
-    head_progress = np.asarray(step_head_progress, dtype=np.float64)[
-        ..., skip:].mean(-1)
+
+  def window_mean(steps):
+    if steps is None:
+      return np.full(np.shape(velocity), np.nan)
+    return np.asarray(steps, dtype=np.float64)[..., skip:].mean(-1)
+
+  head_progress = window_mean(step_head_progress)
+  authors_velocity = window_mean(step_authors_velocity)
   profile = energy.power_profile(
       np.asarray(step_joint_power, dtype=np.float64)[..., skip:, :])
   if profile.shape[-1] != constants.n_joints:
@@ -243,7 +271,7 @@ def summarise(step_velocity: np.ndarray, step_joint_power: np.ndarray,
   c = constants
   floor = c.power_floor(velocity)
   figures = {'velocity_mps': velocity, 'head_progress_mps': head_progress,
-             'power_w': power}
+             'authors_velocity_mps': authors_velocity, 'power_w': power}
   for j, column in enumerate(profile_columns(c.n_joints)):
     figures[column] = profile[..., j]
   figures['normalised_power'] = c.normalised_power(power)
@@ -263,6 +291,7 @@ class EvalResult:
 
   velocity_mps: float
   head_progress_mps: float
+  authors_velocity_mps: float
   power_w: float
   power_profile_w: tuple[float, ...]
   normalised_power: float
@@ -322,6 +351,7 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
   constants = protocol_constants(env)
   velocity = np.zeros(steps)
   head_progress = np.zeros(steps)
+  authors_velocity = np.zeros(steps)
   joint_power = np.zeros((steps, constants.n_joints))
   timestep = env.reset()
   diverged = False
@@ -333,12 +363,15 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
       break
     velocity[k] = task.last_velocity
     head_progress[k] = task.last_head_progress
+    authors_velocity[k] = task.last_authors_velocity
     joint_power[k] = task.last_joint_power
   figures = (_nan_figures(constants.n_joints) if diverged else
-             summarise(velocity, joint_power, skip, constants, head_progress))
+             summarise(velocity, joint_power, skip, constants, head_progress,
+                       authors_velocity))
   return EvalResult(
       velocity_mps=float(figures['velocity_mps']),
       head_progress_mps=float(figures['head_progress_mps']),
+      authors_velocity_mps=float(figures['authors_velocity_mps']),
       power_w=float(figures['power_w']),
       power_profile_w=tuple(float(figures[c]) for c in
                             profile_columns(constants.n_joints)),

@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, unavailable
 from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
 from snake_suite.reporting import figures
 from snake_suite.utils import fileio, locks
@@ -323,7 +323,16 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   evaluation.write_table(ppo_rows, out / 'ppo_results.csv')
   evaluation.write_table(envelope, out / 'envelope_results.csv')
   comparison = comparison_table(ppo_rows, envelope)
-  comparison.to_csv(out / COMPARISON_CSV, index=False)
+  outside = ("PPO's velocity lies outside the gait envelope's range "
+             f"[{envelope['velocity_mps'].min():.4f}, "
+             f"{envelope['velocity_mps'].max():.4f}] m/s (never "
+             'extrapolated)') if len(envelope) else 'the envelope is empty'
+  written, notes = unavailable.mark(comparison, {
+      'gait_power_w': outside, 'saving_pct': outside,
+      'gait_p_over_floor': outside})
+  evaluation.write_table(written, out / COMPARISON_CSV)
+  for line in notes:
+    print(f'{COMPARISON_CSV}: {line}')
 
   figures.save_figure(figures.figure4(artefacts.grid, artefacts.bayesopt),
                       str(out / 'figure4'))

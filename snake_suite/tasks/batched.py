@@ -143,6 +143,7 @@ class BatchedStep:
     self._root = np.zeros((n, 2))
     self._end_com = np.zeros((n, 3))
     self._end_centre = np.zeros((n, 2))
+    self._stale_centre = np.zeros((n, 2))
     self._camera = np.zeros((n, 2))
     self._xmat = np.zeros((n, 9))
     self._joint_power = np.zeros((n, n_joints))
@@ -204,6 +205,7 @@ class BatchedStep:
 
     run(physics)
     end_com, end_centre = self._end_com, self._end_centre
+    stale_centre = self._stale_centre
     camera, xmat, joint_power = self._camera, self._xmat, self._joint_power
     joints_pos = observation['snake/joints_pos']
     joints_vel = observation['snake/joints_vel']
@@ -220,6 +222,7 @@ class BatchedStep:
       sensordata = data.sensordata
       end_com[i] = sensordata[task._com_adr]
       end_centre[i] = data.site_xpos[task._centre_id, :2]
+      stale_centre[i] = task._stale_centre  # run_substeps wrote it.
       camera[i] = data.site_xpos[task._camera_id, :2]
       xmat[i] = data.xmat[task._root_id]
       joints_pos[i] = data.qpos[c.qpos_index]
@@ -237,6 +240,8 @@ class BatchedStep:
     velocity = kinematics.progress_velocity(start_com, end_com, heading, dt)
     progress = kinematics.head_progress(start_centre, end_centre,
                                         target_point, dt)
+    authors = kinematics.head_progress(start_centre, stale_centre,
+                                       target_point, dt)
     observation['heading_error'][:, 0] = kinematics.heading_error(
         kinematics.yaw(xmat), camera, target_point)
     reward = np.empty(self._n)
@@ -244,10 +249,11 @@ class BatchedStep:
       task = c.task
       task._velocity = float(velocity[i])
       task._head_progress = float(progress[i])
+      task._authors_velocity = float(authors[i])
       task._joint_power = joint_power[i].copy()
       task._step = int(steps[i])
       reward[i] = snake.snake_reward(
-          task._target, task._velocity,
+          task._target, task.last_reading(task.reward_velocity),
           float(task.reward_power(task.last_power)))
     last = (steps >= episode_steps) | (time >= time_limit)
     return reward, np.ones(self._n), last

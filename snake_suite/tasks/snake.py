@@ -16,6 +16,27 @@ centre of mass cannot be faked that way. v_1 stays in the observation, and
 the authors' head-progress velocity is reported beside v
 (`last_head_progress`).
 
+Three velocity readings of each step, all reported (`VELOCITY_READINGS`):
+
+  'com_progress'   v above, the reward's by default;
+  'head_progress'  the head box centre's approach to the authors' target
+                   point, from fresh positions at both ends of the step;
+  'authors'        the same approach read as the authors' gym environment
+                   reads it (their `mujoco_planar_snake_cars_cam.py`,
+                   commit 0137a80, `step`; the BO script of e413ec3 drives
+                   the same environment): the start is fresh (`set_state`
+                   runs `mj_forward`), but the end is `geom_xpos` after
+                   `frame_skip` calls of `mj_step`, which computes positions
+                   *before* it integrates, so it holds the head after n - 1
+                   of the n substeps. Their progress over 3 of 4 substeps
+                   is divided by the whole 0.05 s: about 0.75 x the head's
+                   true progress. Every velocity of the paper (its targets,
+                   Figure 3's axis, the 0.15 m/s headline) and of their logs
+                   is in this reading.
+
+`reward_velocity='authors'` makes the reward (and so the target v_t) use
+their reading, to train as they trained; the metrics stay all three.
+
 The authors' target point (2 m ahead of the head on the x axis, placed at the
 start of every step) also defines `heading_error`, the observation their
 closed-loop gait steers with; it is not part of the paper's 26 values.
@@ -50,7 +71,8 @@ __all__ = ['SUITE', 'INSTABILITY_WARNINGS', 'CONTROL_TIMESTEP',
     'SNAKE_KWARGS', 'task_kwargs_of', 'check_task_kwargs', 'make_environment',
     'track_velocity', 'track_velocity_torque', 'Variation', 'DAMAGE_MODES',
     'JointDamage', 'parse_damaged_joints', 'ROBUSTNESS_OPTIONS',
-    'format_parameters']
+    'format_parameters', 'VELOCITY_READINGS', 'DEFAULT_READING',
+    'check_reading']
 
 SUITE = containers.TaggedTasks()
 
@@ -66,6 +88,18 @@ TRAINING_SCHEDULE = (0.05, 0.10, 0.15, 0.20, 0.25)  # m/s, per episode.
 A1 = 0.2  # m/s: r_v reaches 0 at |v_t - v| = a1.
 A2 = 0.2  # shape exponent of r_v.
 B1 = 0.6  # slope of r_P.
+# The velocity readings of a step (module docstring), in report order.
+VELOCITY_READINGS = ('com_progress', 'head_progress', 'authors')
+DEFAULT_READING = 'com_progress'
+
+
+def check_reading(name: str, what: str = 'reward_velocity') -> str:
+  """`name` if it is a velocity reading, else ValueError naming them."""
+  if not isinstance(name, str) or name not in VELOCITY_READINGS:
+    raise ValueError(f'{what} must be one of {list(VELOCITY_READINGS)}, got '
+                     f'{name!r}.')
+  return name
+
 # The paper's 26-value observation, in its order (Table 2): phi, dphi, v_1,
 # tau, v_t. Environments return a dict (which also holds `heading_error`);
 # agents flatten it in this order.
@@ -381,7 +415,8 @@ class TrackVelocity(composer.Task):
                wheel_hinge_damping: Variation | None = None,
                damaged_joints: Sequence[Mapping | JointDamage] = (),
                initial_joint_noise: Variation | None = None,
-               initial_heading: Variation | None = None):
+               initial_heading: Variation | None = None,
+               reward_velocity: str = DEFAULT_READING):
     """Builds the task.
 
     The last six arguments are the robustness variants (README,
@@ -451,6 +486,10 @@ class TrackVelocity(composer.Task):
       initial_heading: Initial yaw of the snake about its head tip, rad: a
         number (fixed) or a (min, max) pair (uniform). None (default):
         heading +x.
+      reward_velocity: The velocity reading the reward compares with v_t
+        (`VELOCITY_READINGS`): 'com_progress' (default, the suite's task),
+        or 'authors' to train on the paper's scale, as the authors did
+        (module docstring). Reported figures are unchanged.
 
     Raises:
       ValueError: For any invalid argument, naming it.
@@ -512,6 +551,15 @@ class TrackVelocity(composer.Task):
       self._target = float(target_velocity if target_velocity is not None
                            else schedule[0])
 
+    if (isinstance(control_timestep, (bool, np.bool_))
+        or not isinstance(control_timestep, (int, float, np.number))
+        or not math.isfinite(control_timestep)
+        or control_timestep < physics_timestep):
+      # composer would accept it and the first step fail with an unrelated
+      # "min() arg is an empty sequence".
+      raise ValueError(f'control_timestep must be a finite number >= '
+                       f'physics_timestep ({physics_timestep} s), got '
+                       f'{control_timestep!r}.')
     self.set_timesteps(control_timestep=control_timestep,
                        physics_timestep=physics_timestep)
     self._arena.mjcf_model.option.timestep = physics_timestep
@@ -549,6 +597,7 @@ class TrackVelocity(composer.Task):
                                              initial_heading, signed=True)
     self._episode_parameters: dict[str, object] = {}
     self._nominal: _Nominal | None = None
+    self._reward_velocity = check_reading(reward_velocity)
     self._reset_step_state()
 
   # --- Properties researchers read ----------------------------------------
@@ -595,8 +644,27 @@ class TrackVelocity(composer.Task):
 
   @property
   def last_head_progress(self) -> float:
-    """The authors' velocity of the last step: head approach to the target."""
+    """The head's approach to the authors' target in the last step, m/s,
+    from fresh positions ('head_progress')."""
     return self._head_progress
+
+  @property
+  def last_authors_velocity(self) -> float:
+    """The last step's velocity as the authors' code read it ('authors':
+    the end position one substep stale; module docstring), m/s."""
+    return self._authors_velocity
+
+  @property
+  def reward_velocity(self) -> str:
+    """The velocity reading the reward uses (`VELOCITY_READINGS`)."""
+    return self._reward_velocity
+
+  def last_reading(self, name: str) -> float:
+    """The last step's velocity in reading `name`, m/s."""
+    check_reading(name, 'reading')
+    return {'com_progress': self._velocity,
+            'head_progress': self._head_progress,
+            'authors': self._authors_velocity}[name]
 
   @property
   def target_point(self) -> np.ndarray:
@@ -652,6 +720,8 @@ class TrackVelocity(composer.Task):
     self._substeps_done = 0
     self._velocity = 0.0
     self._head_progress = 0.0
+    self._authors_velocity = 0.0
+    self._stale_centre = np.zeros(2)
     self._joint_power = np.zeros(self._n_joints)
     self._target_point = np.array([kinematics.TARGET_DISTANCE, 0.0])
 
@@ -862,6 +932,9 @@ class TrackVelocity(composer.Task):
     self._start_com = data.sensordata[self._com_adr].copy()
     site_xpos = data.site_xpos
     self._start_centre = site_xpos[self._centre_id, :2].copy()
+    # With one substep the authors' end reading is the start (see
+    # `step_substeps`); with more, the substeps overwrite it.
+    self._stale_centre = self._start_centre.copy()
     self._heading = kinematics.heading(site_xpos[self._head_id],
                                        site_xpos[self._tail_id])
     self._place_target(data)
@@ -888,6 +961,10 @@ class TrackVelocity(composer.Task):
     np.multiply(data.qfrc_actuator, data.qvel,
                 out=self._dof_power[self._substeps_done])
     self._substeps_done += 1
+    # Positions are current after each of composer's substeps: after the
+    # last but one they are what the authors' code reads at the step's end.
+    if self._substeps_done == self.physics_steps_per_control_step - 1:
+      self._stale_centre = data.site_xpos[self._centre_id, :2].copy()
 
   def run_substeps(self, physics, n_substeps: int) -> None:
     """Advances the physics by one control step, integrating joint power.
@@ -911,7 +988,8 @@ class TrackVelocity(composer.Task):
     self._step_start_time = data.time
     if self._dof_power.shape[0] != n_substeps:
       self._dof_power = np.zeros((n_substeps, model.nv))
-    step_substeps(model, data, self._dof_power)
+    step_substeps(model, data, self._dof_power, self._centre_id,
+                  self._stale_centre)
     self._substeps_done = n_substeps
     raised = warnings > warnings_before
     dt = model.opt.timestep
@@ -965,6 +1043,8 @@ class TrackVelocity(composer.Task):
     self._head_progress = float(kinematics.head_progress(
         self._start_centre, data.site_xpos[self._centre_id, :2],
         self._target_point, dt))
+    self._authors_velocity = float(kinematics.head_progress(
+        self._start_centre, self._stale_centre, self._target_point, dt))
     if self._substeps_done:
       self._joint_power = substep_mean_power(
           self._dof_power[:self._substeps_done, self._dof])
@@ -974,7 +1054,9 @@ class TrackVelocity(composer.Task):
 
   def get_reward(self, physics):
     del physics
-    return snake_reward(self._target, self._velocity,
+    velocity = (self._velocity if self._reward_velocity == DEFAULT_READING
+                else self.last_reading(self._reward_velocity))
+    return snake_reward(self._target, velocity,
                         float(self.reward_power(self.last_power)))
 
   def should_terminate_episode(self, physics):
@@ -986,7 +1068,9 @@ class TrackVelocity(composer.Task):
     return 1.0  # The episode only ends by time limit: never a failure.
 
 
-def step_substeps(model, data, signed_power: np.ndarray) -> None:
+def step_substeps(model, data, signed_power: np.ndarray,
+                  stale_site: int | None = None,
+                  stale_xy: np.ndarray | None = None) -> None:
   """One control step of `len(signed_power)` physics substeps, in place.
 
   dm_control's order is mj_step2 then mj_step1 per substep (positions are
@@ -995,6 +1079,12 @@ def step_substeps(model, data, signed_power: np.ndarray) -> None:
   round trips through Python and the GIL. After each substep's integration
   signed_power[i] = qfrc_actuator * qvel over all dofs. The task and the
   batched engine both step with this function.
+
+  With `stale_site`, `stale_xy` receives that site's (x, y) as it stands
+  before the final mj_step1: the positions of the state after n - 1
+  integrations, which is what `geom_xpos` holds after n `mj_step` calls in
+  the authors' code (module docstring, reading 'authors'). Reading it costs
+  nothing: those positions are computed anyway.
   """
   qfrc_actuator, qvel = data.qfrc_actuator, data.qvel
   mujoco.mj_step2(model, data)
@@ -1002,6 +1092,8 @@ def step_substeps(model, data, signed_power: np.ndarray) -> None:
   for i in range(1, len(signed_power)):
     mujoco.mj_step(model, data)
     np.multiply(qfrc_actuator, qvel, out=signed_power[i])
+  if stale_site is not None:
+    stale_xy[:] = data.site_xpos[stale_site, :2]
   mujoco.mj_step1(model, data)
 
 

@@ -1,0 +1,90 @@
+"""`snake-suite replicates --out DIR`: the comparison on replicates, with CIs.
+
+The envelope is re-chosen on replicate episodes (selection seeds) and
+reported on fresh ones, each policy runs K replicates at every target, and
+every claim is decided by its 95 % interval (`reporting.replicated`).
+Resumable: rerun with the same --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from snake_suite.cli import CommandError, arguments
+from snake_suite.protocol import evaluation, replicates
+
+
+def _policy(text: str) -> tuple[str, str]:
+  """NAME=SPEC, or a bare SPEC named by itself."""
+  name, sep, spec = text.partition('=')
+  if not sep:
+    return text, text
+  if not name or not spec:
+    raise argparse.ArgumentTypeError(
+        f'expected NAME=SPEC or SPEC, got {text!r}.')
+  return name, spec
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument('--out', required=True, type=arguments.output_folder,
+                      help='run folder (rerun with the same one to resume)')
+  parser.add_argument('--policy', action='append', type=_policy,
+                      metavar='[NAME=]SPEC',
+                      help='a controller to compare; repeat for training '
+                           'seeds; the first is the one the claims are '
+                           'stated for (default: ppo:pretrained)')
+  parser.add_argument('--variant', action='append', type=_policy,
+                      metavar='[NAME=]SPEC',
+                      help='another configuration to compare (not counted '
+                           'as a training seed); repeatable')
+  parser.add_argument('--replicates', type=arguments.positive_int,
+                      default=replicates.REPLICATES,
+                      help='K, episodes per point (default %(default)s)')
+  parser.add_argument('--joint-noise', type=arguments.finite_float,
+                      default=replicates.JOINT_NOISE_RAD,
+                      help='sigma of the initial joint angles, rad '
+                           '(default %(default)s)')
+  parser.add_argument('--selection-replicates', type=arguments.positive_int,
+                      default=None,
+                      help='episodes per envelope candidate (default 4)')
+  parser.add_argument('--top', type=arguments.positive_int, default=None,
+                      help='envelope candidates per velocity bin '
+                           '(default 20)')
+  parser.add_argument('--bins', type=arguments.positive_int, default=None,
+                      help='velocity bins of the envelope (default 25)')
+  parser.add_argument('--targets', type=arguments.target_velocity_list,
+                      default=None,
+                      help="target velocities (default: the paper's 46)")
+  parser.add_argument('--steps', type=arguments.episode_steps,
+                      default=evaluation.EPISODE_STEPS)
+  parser.add_argument('--skip', type=arguments.non_negative_int,
+                      default=evaluation.SKIP_STEPS)
+  parser.add_argument('--workers', type=arguments.positive_int, default=2,
+                      help='evaluation processes (default 2)')
+  parser.add_argument('--quiet', action='store_true', help='no progress bars')
+
+
+def run(args: argparse.Namespace) -> int:
+  from snake_suite.agents import robust_envelope
+  from snake_suite.reporting import ppo_report, replicated
+  if args.joint_noise < 0:
+    raise CommandError(f'--joint-noise must be >= 0, got {args.joint_noise}.')
+  evaluation.check_protocol(args.steps, args.skip)
+  policies = dict(args.policy or [('ppo:pretrained', 'ppo:pretrained')])
+  if len(policies) != len(args.policy or [None]):
+    raise CommandError('--policy names must be distinct.')
+  report = replicates.Replicates(k=args.replicates,
+                                 joint_noise_rad=args.joint_noise)
+  selection = replicates.Replicates(
+      k=args.selection_replicates or robust_envelope.SELECTION_REPLICATES,
+      joint_noise_rad=args.joint_noise, first_seed=replicates.SELECTION_SEED)
+  summary = replicated.run_experiment(
+      args.out, policies, dict(args.variant or []), report=report,
+      selection=selection,
+      targets=args.targets or ppo_report.TARGET_VELOCITIES, bins=args.bins,
+      top=args.top, steps=args.steps, skip=args.skip, workers=args.workers,
+      progress=not args.quiet)
+  import pandas as pd
+  print(replicated.format_claims(pd.DataFrame(summary['claims'])))
+  print(f'Report: {args.out}/report.md')
+  return 0
