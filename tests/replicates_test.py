@@ -230,3 +230,13 @@ def test_reproduce_check_names_what_differs(shipped_run, monkeypatch,
   (folder / replicated.SHIPPED_SUMMARY).write_text(json.dumps(summary))
   _, info = replicated.check_shipped(workers=1, progress=False)
   assert info['versions'] == 'versions unknown'
+
+
+def test_scale_mapping_summarises_the_ratio_per_point():
+  rows = pd.DataFrame({'target_velocity_mps': [0.1, 0.1, 0.2, 0.2],
+                       'velocity_mps': [0.1, 0.1, 0.2, 0.2],
+                       'authors_velocity_mps': [0.07, 0.08, 0.16, 0.14]})
+  mapping = replicated.scale_mapping({'p': rows}).iloc[0]
+  assert mapping['points'] == 2
+  assert mapping['min'] == pytest.approx(0.75)
+  assert mapping['max'] == pytest.approx(0.75)

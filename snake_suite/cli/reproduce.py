@@ -81,6 +81,10 @@ def _check_replicates(out: pathlib.Path, progress: bool) -> None:
   whether it reproduced (bit for bit under the lock, else within its CI)."""
   from snake_suite.reporting import replicated
   from snake_suite.utils import fileio, versions
+  if replicated.shipped_summary() is None:
+    print('\nThis installation ships no replicated run '
+          f'({replicated.SHIPPED_SUMMARY}): the replicated check is skipped.')
+    return
   checks, info = replicated.check_shipped(progress=progress)
   checks.to_csv(out / 'replicated_check.csv', index=False)
   running = versions.environment()

@@ -25,8 +25,11 @@ Constants, with their reasons:
                         in its first step, so the gait is unchanged; yet
                         eleven orders of magnitude above floating-point
                         rounding, so the replicates sample the chaotic
-                        spread instead of rounding noise. Slow gaits, which
-                        are not chaotic, give K equal figures to 1e-6.
+                        spread instead of rounding noise. On the envelope's
+                        211 candidates (selection seeds) the velocity's
+                        coefficient of variation is a median 0.5 % for the
+                        gaits below 0.05 m/s and 4-9 % above, up to 100 %
+                        for the most chaotic.
   report seeds 0..K-1   what every reported figure is measured on;
   selection seeds 1000..1000+K-1   what the envelope's candidates are
                         chosen on, so that choosing and reporting never see

@@ -1,0 +1,62 @@
+"""The lock file pins everything, and the tests run under it."""
+
+import ast
+import importlib.metadata
+import pathlib
+import re
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+LOCK = ROOT / 'requirements' / 'lock.txt'
+PINS = ROOT / 'requirements' / 'cpu.txt'
+
+
+def _pins(path: pathlib.Path) -> dict[str, str]:
+  found = {}
+  for line in path.read_text().splitlines():
+    match = re.fullmatch(r'([A-Za-z0-9_.\-]+)==([^\s;]+)', line.strip())
+    if match:
+      found[match.group(1).lower().replace('_', '-')] = match.group(2)
+  return found
+
+
+def _setup_requirements() -> set[str]:
+  """Every package setup.py names, install_requires and extras."""
+  tree = ast.parse((ROOT / 'setup.py').read_text())
+  names = set()
+  for node in ast.walk(tree):
+    if isinstance(node, ast.keyword) and node.arg in ('install_requires',
+                                                      'extras_require'):
+      for constant in ast.walk(node.value):
+        if isinstance(constant, ast.Constant) and isinstance(
+            constant.value, str) and re.match(r'[A-Za-z]', constant.value):
+          name = re.split(r'[<>=!~ \[]', constant.value)[0]
+          if node.arg == 'install_requires' or any(
+              c in constant.value for c in '<>=~'):
+            names.add(name.lower().replace('_', '-'))
+  return names
+
+
+def test_lock_pins_every_requirement_exactly():
+  lock = _pins(LOCK)
+  assert {'mujoco', 'dm-control', 'torch', 'scipy', 'pytest',
+          'tensorboard'} <= _setup_requirements()
+  missing = sorted(_setup_requirements() - set(lock))
+  assert not missing, f'not pinned in {LOCK.name}: {missing}'
+
+
+def test_lock_agrees_with_the_pins_it_was_compiled_from():
+  lock = _pins(LOCK)
+  for name, version in _pins(PINS).items():
+    assert lock[name].split('+')[0] == version.split('+')[0], name
+
+
+@pytest.mark.parametrize('name', ['mujoco', 'dm-control', 'numpy', 'torch',
+                                  'scipy'])
+def test_the_tests_run_under_the_lock(name):
+  """The shipped figures are checked bit for bit, which holds only under
+  the locked releases: install with `-c requirements/lock.txt`."""
+  assert importlib.metadata.version(name) == _pins(LOCK)[name], (
+      f'{name} {importlib.metadata.version(name)} is installed, the lock '
+      f'says {_pins(LOCK)[name]}: install with -c requirements/lock.txt')
