@@ -91,16 +91,28 @@ def test_shipped_variants_are_listed_side_by_side():
     ppo.load_variant('nope')
 
 
+# A single episode of the PPO policy at 0.15 m/s, on another machine or
+# release: three replicates from starts perturbed by 1e-3 rad gave
+# 0.1464-0.1483 m/s and 46.8-47.0 W, and the 46-target tables re-evaluated
+# on 2026-12-17 moved by at most 1.7 % (velocity) and 2.2 % (power).
+OTHER_ENVIRONMENT_REL = 0.05
+
+
 def test_shipped_variant_tables_match_a_fresh_evaluation():
-  """Spot check: the shipped tables are what `evaluate` measures now."""
+  """Spot check: the shipped tables are what `evaluate` measures now:
+  bit for bit where they were made under the running versions and SIMD
+  level (`versions.compare`), within a single episode's spread elsewhere."""
   from snake_suite.agents import ppo
   from snake_suite.protocol import tables
   from snake_suite.reporting import ppo_report
+  from snake_suite.utils import versions
   for name, entry in reproduce.velocity_variants(
       ppo.shipped_variants()).items():
     shipped = tables.read_shipped_table(entry['results'])
     row = shipped.loc[(shipped['target_velocity_mps'] - 0.15).abs().idxmin()]
     fresh = ppo_report.evaluate_policy(ppo.load_variant(name), name, [0.15],
                                        workers=1)
+    same, _ = versions.compare(entry.get('results_versions'))
+    rel = 1e-9 if same == versions.SAME else OTHER_ENVIRONMENT_REL
     for column in ('velocity_mps', 'power_w'):
-      assert fresh[column].iloc[0] == pytest.approx(row[column], rel=1e-9)
+      assert fresh[column].iloc[0] == pytest.approx(row[column], rel=rel)
