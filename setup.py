@@ -40,7 +40,9 @@ setup(
         'mujoco>=4.0.1',  # what dm-control 1.0.52 needs.
         'numpy>=1.26',
         'torch>=2.2',
-        'rerun-sdk>=0.41',
+        # Rerun changes its Python API between minor releases (the
+        # dataframe API of 0.41 is gone); tested up to 0.46.
+        'rerun-sdk>=0.41,<0.47',
         'matplotlib>=3.8',
         'tqdm>=4.66',
         'optuna>=4.0',

@@ -60,3 +60,13 @@ def test_the_tests_run_under_the_lock(name):
   assert importlib.metadata.version(name) == _pins(LOCK)[name], (
       f'{name} {importlib.metadata.version(name)} is installed, the lock '
       f'says {_pins(LOCK)[name]}: install with -c requirements/lock.txt')
+
+
+def test_citation_file_names_the_software_and_the_paper():
+  import yaml
+  citation = yaml.safe_load((ROOT / 'CITATION.cff').read_text())
+  assert citation['cff-version'] == '1.2.0'
+  setup = (ROOT / 'setup.py').read_text()
+  assert f"version='{citation['version']}'" in setup
+  paper = citation['references'][0]
+  assert paper['year'] == 2019 and 'Slithering Gait' in paper['title']
