@@ -82,7 +82,7 @@ def test_mean_interval_is_scipys_bootstrap_and_deterministic():
   assert one.estimate == 2.0 and np.isnan(one.low) and np.isnan(one.high)
   assert intervals.mean_interval([np.nan, 1.0, 3.0]).n == 2
   # The generic (paired) bootstrap agrees with the mean's.
-  assert intervals.bootstrap(lambda i: x[i].mean(), len(x)) == a
+  assert intervals.bootstrap(lambda i: x[i].mean(axis=-1), len(x)) == a
 
 
 def test_verdicts():

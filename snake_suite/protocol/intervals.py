@@ -55,7 +55,7 @@ class Interval:
             f'{self.high:.{digits}f}]{suffix}')
 
 
-def bootstrap(statistic: Callable[[np.ndarray], float], n: int,
+def bootstrap(statistic: Callable[[np.ndarray], np.ndarray], n: int,
               confidence: float = CONFIDENCE) -> Interval:
   """The bootstrap interval of `statistic(indices)` over `n` replicates.
 
@@ -65,7 +65,9 @@ def bootstrap(statistic: Callable[[np.ndarray], float], n: int,
   bootstrap over the replicate seeds.
 
   Args:
-    statistic: f(indices) -> float, indices an int array of length n.
+    statistic: Vectorised: f(indices) for an int array of shape (..., n)
+      (one resample per row) returns an array of shape (...); 9999
+      resamples are evaluated in one call.
     n: Number of replicates.
     confidence: Two-sided level.
 
@@ -82,22 +84,25 @@ def bootstrap(statistic: Callable[[np.ndarray], float], n: int,
   estimate = float(statistic(index))
   if n < 2 or not np.isfinite(estimate):
     return Interval(estimate, np.nan, np.nan, int(n))
-  jackknife = [float(statistic(np.delete(index, i))) for i in range(n)]
+  leave_one_out = np.array([np.delete(index, i) for i in range(n)])
+  jackknife = np.asarray(statistic(leave_one_out), dtype=np.float64)
   if np.ptp(jackknife) <= 1e-12 * max(abs(estimate), 1e-300):
     return Interval(estimate, estimate, estimate, int(n))  # no spread.
   with warnings.catch_warnings():
     # A statistic that varies in only a few resamples makes BCa warn of a
     # degenerate distribution; its interval is then still the best there is.
     warnings.simplefilter('ignore', stats.DegenerateDataWarning)
+    warnings.simplefilter('ignore', RuntimeWarning)  # all-NaN resamples.
     result = stats.bootstrap(
-        (index,), lambda i: statistic(np.asarray(i, dtype=np.intp)),
-        vectorized=False, paired=True, confidence_level=confidence,
+        (index,), lambda i, axis=-1: statistic(np.asarray(i, dtype=np.intp)),
+        vectorized=True, paired=True, confidence_level=confidence,
         n_resamples=N_RESAMPLES, method='BCa',
         rng=np.random.default_rng(BOOTSTRAP_SEED))
   low, high = result.confidence_interval
   if not (np.isfinite(low) and np.isfinite(high)):  # BCa undefined: fall back.
-    low, high = np.percentile(result.bootstrap_distribution,
-                              [50 * (1 - confidence), 50 * (1 + confidence)])
+    low, high = np.nanpercentile(result.bootstrap_distribution,
+                                 [50 * (1 - confidence),
+                                  50 * (1 + confidence)])
   return Interval(estimate, float(low), float(high), int(n))
 
 

@@ -20,6 +20,7 @@ every velocity in the paper; `snake_suite.tasks.snake`).
 from __future__ import annotations
 
 import contextlib
+import warnings
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -91,18 +92,41 @@ def _envelope_arrays(envelope_rows: pd.DataFrame, column: str
   return wide_v.to_numpy(np.float64), wide_p.to_numpy(np.float64)
 
 
-def _envelope_at(velocity: float, v: np.ndarray, p: np.ndarray) -> float:
-  """The envelope curve through gait means (v, p) at `velocity`; NaN
-  outside its range (no extrapolation)."""
-  ok = np.isfinite(v) & np.isfinite(p)
-  v, p = v[ok], p[ok]
-  if not len(v) or not np.isfinite(velocity):
-    return float('nan')
-  order = np.argsort(v, kind='stable')
-  v, p = v[order], p[order]
-  if velocity < v[0] or velocity > v[-1]:
-    return float('nan')
-  return float(np.interp(velocity, v, p))
+def _envelope_at(velocity, v, p) -> np.ndarray:
+  """The envelope curve through gait means at `velocity`, row by row.
+
+  Args:
+    velocity: Query velocities, shape (...).
+    v, p: The gaits' mean velocities and powers, shape (..., gaits); NaN
+      gaits are left out.
+
+  Returns:
+    Linear interpolation between the gaits bracketing each query (sorted
+    by velocity), shape (...); NaN outside a row's range (never
+    extrapolated) or where the row has no gait.
+  """
+  velocity = np.asarray(velocity, dtype=np.float64)
+  v, p = np.asarray(v, dtype=np.float64), np.asarray(p, dtype=np.float64)
+  if v.shape[-1] == 0:
+    return np.full(velocity.shape, np.nan)
+  v = np.where(np.isfinite(p), v, np.nan)
+  order = np.argsort(v, axis=-1, kind='stable')  # NaN sort last.
+  xs = np.take_along_axis(v, order, -1)
+  fs = np.take_along_axis(p, order, -1)
+  valid = np.isfinite(xs).sum(-1)
+  below = (xs <= velocity[..., None]).sum(-1)  # NaN compares False.
+  last = np.maximum(valid - 1, 0)
+  lo = np.clip(below - 1, 0, None)
+  hi = np.minimum(below, last)
+  x0 = np.take_along_axis(xs, lo[..., None], -1)[..., 0]
+  x1 = np.take_along_axis(xs, hi[..., None], -1)[..., 0]
+  f0 = np.take_along_axis(fs, lo[..., None], -1)[..., 0]
+  f1 = np.take_along_axis(fs, hi[..., None], -1)[..., 0]
+  with np.errstate(invalid='ignore', divide='ignore'):
+    t = np.where(x1 > x0, (velocity - x0) / (x1 - x0), 0.0)
+  top = np.take_along_axis(xs, last[..., None], -1)[..., 0]
+  inside = (valid > 0) & (below >= 1) & (velocity <= top)
+  return np.where(inside, f0 + t * (f1 - f0), np.nan)
 
 
 def compare(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
@@ -139,22 +163,28 @@ def compare(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
                        f'{len(env_v)} envelope replicates: they must share '
                        'the same replicate seeds.')
 
+    # Vectorised over resamples: i has shape (..., replicates).
     def envelope(i):
-      return _envelope_at(np.nanmean(v[i]), np.nanmean(env_v[i], axis=0),
-                          np.nanmean(env_p[i], axis=0))
+      return _envelope_at(np.nanmean(v[i], axis=-1),
+                          np.nanmean(env_v[i], axis=-2),
+                          np.nanmean(env_p[i], axis=-2))
 
     n = len(v)
-    figures = {
-        'velocity': intervals.mean_interval(v),
-        'tracking_error': intervals.bootstrap(
-            lambda i: abs(np.nanmean(v[i]) - target), n),
-        'power': intervals.mean_interval(p),
-        'envelope_power': intervals.bootstrap(envelope, n),
-        'difference': intervals.bootstrap(
-            lambda i: np.nanmean(p[i]) - envelope(i), n),
-        'saving_pct': intervals.bootstrap(
-            lambda i: 100.0 * (1.0 - np.nanmean(p[i]) / envelope(i)), n),
-    }
+    with np.errstate(invalid='ignore', divide='ignore'), \
+        warnings.catch_warnings():
+      warnings.simplefilter('ignore', RuntimeWarning)  # all-NaN means.
+      figures = {
+          'velocity': intervals.mean_interval(v),
+          'tracking_error': intervals.bootstrap(
+              lambda i: np.abs(np.nanmean(v[i], axis=-1) - target), n),
+          'power': intervals.mean_interval(p),
+          'envelope_power': intervals.bootstrap(envelope, n),
+          'difference': intervals.bootstrap(
+              lambda i: np.nanmean(p[i], axis=-1) - envelope(i), n),
+          'saving_pct': intervals.bootstrap(
+              lambda i: 100.0 * (1.0 - np.nanmean(p[i], axis=-1) /
+                                 envelope(i)), n),
+      }
     row = {'scale': scale, 'target_velocity_mps': float(target),
            'replicates': n}
     for name, interval in figures.items():
