@@ -82,7 +82,9 @@ def test_cpu_seconds_agrees_with_the_kernel_and_counts_only_its_pids():
   idle = subprocess.Popen(['sleep', '60'])
   try:
     time.sleep(0.3)  # past the interpreter's start-up.
-    assert _cpu_delta(busy.pid, 0.5) > 0.05  # even on a loaded machine.
+    # Even on a loaded machine: a niced CI run at load 8 once gave the busy
+    # child 0.03 s of CPU in 0.5 s, so it gets 2 s.
+    assert _cpu_delta(busy.pid, 2.0) > 0.05
     assert _cpu_delta(idle.pid, 0.5) <= tick
     both = ppo_speed._cpu_seconds([busy.pid, idle.pid])
     assert both >= ppo_speed._cpu_seconds([idle.pid])

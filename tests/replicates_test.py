@@ -173,7 +173,9 @@ def test_replicates_command_runs_and_resumes(tmp_path, capsys):
   assert main(argv) == 0  # resumes: nothing is simulated again.
   assert (out / 'policies' / 'ppo_pretrained.csv').stat().st_mtime_ns == (
       before)
-  assert main(argv[:-1] + ['--replicates', '0']) == 2
+  with pytest.raises(SystemExit) as refused:  # argparse: K >= 1.
+    main(argv + ['--replicates', '0'])
+  assert refused.value.code == 2
 
 
 @pytest.fixture(scope='module')

@@ -588,9 +588,12 @@ def ship(run_dir, folder) -> list[str]:
 def _report_rows(run_dir, reading: str) -> pd.DataFrame:
   import pathlib
   folder = pathlib.Path(run_dir) / ENVELOPE_FOLDER / f'report_{reading}'
-  return pd.concat([evaluation.read_table(p) for p in sorted(
-      folder.glob('replicate_seed*.csv.gz'), key=lambda p: int(
-          p.name[len('replicate_seed'):].split('.')[0]))], ignore_index=True)
+  files = sorted(folder.glob('replicate_seed*.csv.gz'), key=lambda p: int(
+      p.name[len('replicate_seed'):].split('.')[0]))
+  if not files:  # an empty envelope simulates nothing.
+    return pd.DataFrame(columns=['replicate', *evaluation.RESULT_COLUMNS])
+  return pd.concat([evaluation.read_table(p) for p in files],
+                   ignore_index=True)
 
 
 def shipped_summary() -> dict | None:

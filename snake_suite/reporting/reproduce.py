@@ -381,9 +381,12 @@ VELOCITY_TASK = 'snake/track_velocity'
 
 def velocity_variants(catalogue: dict) -> dict:
   """The catalogue's policies for the paper's task (an entry without a
-  'task' is one); the tracking policy is reported with its task."""
+  'task' is one) that ship a single-episode 46-target table ('results');
+  the tracking policy is reported with its task, and the extra training
+  seeds with the replicated run (their 'replicated' table)."""
   return {name: entry for name, entry in catalogue.items()
-          if entry.get('task', VELOCITY_TASK) == VELOCITY_TASK}
+          if entry.get('task', VELOCITY_TASK) == VELOCITY_TASK
+          and 'results' in entry}
 
 
 def variant_table(envelope: pd.DataFrame) -> pd.DataFrame:
