@@ -653,6 +653,11 @@ def check_shipped(workers: int = ppo_report.DEFAULT_WORKERS,
     fresh = compare(rows, envelope_rows, scale)
     fresh_comparisons[scale] = fresh
     old = shipped[shipped['scale'] == scale].reset_index(drop=True)
+    if not np.array_equal(old['target_velocity_mps'].to_numpy(float),
+                          fresh['target_velocity_mps'].to_numpy(float)):
+      raise ValueError(f'the shipped {scale}-scale comparison covers other '
+                       'targets than its summary lists: the shipped files '
+                       'do not belong together.')
     for (_, a), (_, b) in zip(old.iterrows(), fresh.iterrows()):
       for figure in CHECKED:
         checks.append({
