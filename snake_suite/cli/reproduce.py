@@ -39,8 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help='skip the Rerun recording')
   parser.add_argument('--no-replicates', action='store_true',
                       help='skip re-simulating the shipped replicated '
-                           'comparison (K episodes per target; about 5 min '
-                           'of the quick path)')
+                           'comparison (K episodes per target; about 5 of '
+                           'the 8 minutes measured for the quick path)')
   parser.add_argument('--quiet', action='store_true', help='no progress bars')
 
 

@@ -17,9 +17,9 @@ Constants, with their reasons:
 
   K = 8                 replicates per point. The bootstrap's BCa interval
                         needs a handful of values to be meaningful; each
-                        replicate costs a whole episode, and 8 x the 46
-                        targets of the paper's evaluation is about 5 min
-                        of a 2-core machine for a policy.
+                        replicate costs a whole episode: 8 x the 46 targets
+                        of the paper's evaluation took 6.3 min for one
+                        policy on this project's 2-core machine at load 7.
   sigma = 1e-3 rad      0.06 deg, 1e-5 of the gaits' 40-120 deg amplitudes
                         and far below what the soft-started gait commands
                         in its first step, so the gait is unchanged; yet
