@@ -253,7 +253,7 @@ class BatchedStep:
       task._joint_power = joint_power[i].copy()
       task._step = int(steps[i])
       reward[i] = snake.snake_reward(
-          task._target, task.last_reading(task.reward_velocity),
+          task._target, task.reward_velocity_value,
           float(task.reward_power(task.last_power)))
     last = (steps >= episode_steps) | (time >= time_limit)
     return reward, np.ones(self._n), last

@@ -1054,10 +1054,18 @@ class TrackVelocity(composer.Task):
 
   def get_reward(self, physics):
     del physics
-    velocity = (self._velocity if self._reward_velocity == DEFAULT_READING
-                else self.last_reading(self._reward_velocity))
-    return snake_reward(self._target, velocity,
+    return snake_reward(self._target, self.reward_velocity_value,
                         float(self.reward_power(self.last_power)))
+
+  @property
+  def reward_velocity_value(self) -> float:
+    """The last step's velocity in the reward's reading (m/s): a plain
+    branch, as the batched step reads it for every copy at every step."""
+    if self._reward_velocity == 'authors':
+      return self._authors_velocity
+    if self._reward_velocity == 'head_progress':
+      return self._head_progress
+    return self._velocity
 
   def should_terminate_episode(self, physics):
     del physics
