@@ -54,7 +54,8 @@ setup(
     extras_require={
         'test': ['pytest>=8', 'ruff>=0.6', 'gymnasium>=1.0', 'imageio>=2.30',
                  'imageio-ffmpeg>=0.5', 'ray>=2.9', 'stable-baselines3>=2.3',
-                 'tensorboard>=2.14'],
+                 'tensorboard>=2.14', 'mkdocs>=1.6', 'mkdocs-material>=9.5',
+                 'mkdocstrings[python]>=0.26'],
         'ray': ['ray>=2.9'],
         'gym': ['gymnasium>=1.0'],
         # Gymnasium's RecordVideo also needs moviepy, left out here: it
@@ -62,6 +63,9 @@ setup(
         'video': ['imageio>=2.30', 'imageio-ffmpeg>=0.5'],
         'tensorboard': ['tensorboard>=2.14'],
         'bench': ['stable-baselines3>=2.3', 'gymnasium>=1.0'],
+        # The documentation site (mkdocs.yml); the tests build it strictly.
+        'docs': ['mkdocs>=1.6', 'mkdocs-material>=9.5',
+                 'mkdocstrings[python]>=0.26'],
     },
     entry_points={'console_scripts': ['snake-suite=snake_suite.cli:main']},
 )
