@@ -61,12 +61,60 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       default=evaluation.SKIP_STEPS)
   parser.add_argument('--workers', type=arguments.positive_int, default=2,
                       help='evaluation processes (default 2)')
+  parser.add_argument('--against-shipped', action='store_true',
+                      help="compare the policies with the shipped envelope "
+                           "on the shipped run's protocol (K, seeds, steps) "
+                           'instead of choosing the envelope again; '
+                           'simulates only the policies')
+  parser.add_argument('--tracked-scale', choices=('true', 'paper'),
+                      default='true',
+                      help="with --against-shipped: the scale the policies "
+                           "were trained to track v_t in ('paper' for "
+                           "reward_velocity='authors'; default %(default)s)")
   parser.add_argument('--quiet', action='store_true', help='no progress bars')
+
+
+# Options --against-shipped takes from the shipped run instead.
+_PROTOCOL_OPTIONS = {'replicates': replicates.REPLICATES,
+                     'joint_noise': replicates.JOINT_NOISE_RAD,
+                     'selection_replicates': None, 'top': None, 'bins': None,
+                     'steps': evaluation.EPISODE_STEPS,
+                     'skip': evaluation.SKIP_STEPS}
+
+
+def _against_shipped(args: argparse.Namespace) -> int:
+  from snake_suite.reporting import replicated, shipped_envelope
+  changed = [f"--{name.replace('_', '-')}" for name, default
+             in _PROTOCOL_OPTIONS.items() if getattr(args, name) != default]
+  if changed or args.variant:
+    raise CommandError(
+        f"--against-shipped uses the shipped run's protocol and envelope; "
+        f"drop {', '.join(changed + ['--variant'] * bool(args.variant))}.")
+  if not args.policy:
+    raise CommandError('--against-shipped needs at least one --policy.')
+  policies = dict(args.policy)
+  if len(policies) != len(args.policy):
+    raise CommandError('--policy names must be distinct.')
+  summary = shipped_envelope.run(
+      args.out, policies, args.tracked_scale, targets=args.targets,
+      workers=args.workers, progress=not args.quiet)
+  import pandas as pd
+  claims = pd.DataFrame(summary['claims'])
+  for name, table in claims.groupby('policy', sort=False):
+    print(f'## {name}')
+    print(replicated.format_claims(table))
+  print(f'Tables: {args.out}/comparison.csv, claims.csv, seeds.csv')
+  return 0
 
 
 def run(args: argparse.Namespace) -> int:
   from snake_suite.agents import robust_envelope
   from snake_suite.reporting import ppo_report, replicated
+  if args.against_shipped:
+    return _against_shipped(args)
+  if args.tracked_scale != 'true':
+    raise CommandError('--tracked-scale applies with --against-shipped '
+                       '(the full run states its claims for true velocity).')
   if args.joint_noise < 0:
     raise CommandError(f'--joint-noise must be >= 0, got {args.joint_noise}.')
   evaluation.check_protocol(args.steps, args.skip)

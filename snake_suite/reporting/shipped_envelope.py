@@ -1,0 +1,133 @@
+"""Any controller against the shipped envelope, without recomputing it.
+
+The replicated run (`replicated.run_experiment`) spends most of its time
+choosing the gait envelope: 211 candidates on selection seeds, then the
+chosen gaits on the report seeds, in both velocity scales. The package
+ships those report rows (`replicated_envelope_rows_{scale}.csv.gz`), so a
+new controller (another training seed, a variant trained in the authors'
+reading, a user's own policy) can be compared with the same envelope on
+the same replicate seeds: only its own K x targets episodes are simulated.
+
+The protocol (replicates, steps, skip) is the shipped run's, because the
+paired bootstrap pairs replicate r of the controller with replicate r of
+every envelope gait; a different K, seed or episode length would compare
+unlike things, so it cannot be chosen here.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Mapping, Sequence
+
+import pandas as pd
+
+from snake_suite.protocol import evaluation, replicates, tables
+from snake_suite.reporting import ppo_report, replicated
+from snake_suite.utils import fileio, locks, versions
+
+__all__ = ['envelope_rows', 'protocol', 'run']
+
+SUMMARY = 'summary.json'
+
+
+def protocol() -> dict:
+  """The shipped replicated run's protocol: replicates, steps, skip,
+  targets and the versions its rows were made under."""
+  summary = replicated.shipped_summary()
+  if summary is None:
+    raise FileNotFoundError('the package ships no replicated run '
+                            f'({replicated.SHIPPED_SUMMARY}).')
+  return {'replicates': replicates.Replicates(**summary['replicates']),
+          'steps': int(summary['steps']), 'skip': int(summary['skip']),
+          'targets': [float(t) for t in summary['targets']],
+          'versions': summary.get('versions')}
+
+
+def envelope_rows(scale: str) -> pd.DataFrame:
+  """The shipped envelope gaits' report rows in `scale` ('true' or
+  'paper'), K per gait."""
+  if scale not in replicated.SCALES:
+    raise ValueError(f'scale must be one of {sorted(replicated.SCALES)}, '
+                     f'got {scale!r}.')
+  return evaluation.read_table(
+      tables.shipped(f'replicated_envelope_rows_{scale}.csv.gz'))
+
+
+def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
+        targets: Sequence[float] | None = None,
+        workers: int = ppo_report.DEFAULT_WORKERS,
+        progress: bool = True) -> dict:
+  """Evaluates `policies` on the shipped protocol and compares each with
+  the shipped envelope in both scales. Resumable: a policy whose rows are
+  in OUT/policies is not simulated again.
+
+  Args:
+    out: The run folder.
+    policies: Display name -> controller spec (`agents.controllers`). With
+      more than one, they are taken as training seeds of one configuration
+      and their spread is reported (seeds.csv).
+    tracked_scale: The scale the policies were trained to track v_t in
+      ('true': the suite's task; 'paper': trained with
+      `reward_velocity='authors'`); the tracking claim is decided there.
+    targets: Target velocities (default: the shipped run's 46).
+    workers: Evaluation processes.
+
+  Returns:
+    The summary (also OUT/summary.json): per policy its claims, the seeds'
+    spread per scale, the protocol and the running versions.
+  """
+  from snake_suite.agents import controllers
+  if not policies:
+    raise ValueError('policies must name at least one controller.')
+  if tracked_scale not in replicated.SCALES:
+    raise ValueError(f'tracked_scale must be one of '
+                     f'{sorted(replicated.SCALES)}, got {tracked_scale!r}.')
+  shipped = protocol()
+  targets = shipped['targets'] if targets is None else [
+      float(t) for t in targets]
+  envelopes = {scale: envelope_rows(scale) for scale in replicated.SCALES}
+  out = pathlib.Path(out)
+  folder = out / replicated.POLICY_FOLDER
+  comparisons: dict[str, dict[str, pd.DataFrame]] = {}
+  with locks.folder_lock(folder):
+    for name, spec in policies.items():
+      path = folder / f'{replicated._safe_name(name)}.csv'
+      if path.exists():
+        rows = evaluation.read_table(path, evaluation.RESULTS_REQUIRED,
+                                     kind='policy replicate table')
+      else:
+        policy = controllers.resolve(spec).make()
+        rows = replicated.evaluate_policy(
+            policy, name, targets, shipped['replicates'], shipped['steps'],
+            shipped['skip'], workers, progress=progress)
+        evaluation.write_table(rows, path)
+      comparisons[name] = {
+          scale: replicated.compare(rows, envelopes[scale], scale)
+          for scale in replicated.SCALES}
+  comparison = pd.concat(
+      [t.assign(policy=name) for name, by_scale in comparisons.items()
+       for t in by_scale.values()], ignore_index=True)
+  evaluation.write_table(comparison, out / 'comparison.csv')
+  claim_table = pd.concat(
+      [replicated.claims(by_scale, tracked_scale).assign(policy=name)
+       for name, by_scale in comparisons.items()], ignore_index=True)
+  evaluation.write_table(claim_table, out / 'claims.csv')
+  spreads = pd.concat(
+      [replicated.seed_spread({n: comparisons[n][scale] for n in policies}
+                              ).assign(scale=scale)
+       for scale in replicated.SCALES], ignore_index=True)
+  evaluation.write_table(spreads, out / 'seeds.csv')
+  summary = {
+      'policies': dict(policies), 'tracked_scale': tracked_scale,
+      'envelope': 'the shipped replicated run\'s envelope gaits '
+                  '(replicated_envelope_rows_{scale}.csv.gz)',
+      'replicates': shipped['replicates'].as_dict(),
+      'steps': shipped['steps'], 'skip': shipped['skip'],
+      'targets': targets, 'envelope_versions': shipped['versions'],
+      'versions': versions.environment(),
+      'claims': claim_table.to_dict('records'),
+  }
+  fileio.write_text(out / SUMMARY, json.dumps(
+      summary, indent=2, default=float) + '\n')
+  return summary

@@ -1,0 +1,93 @@
+"""A controller against the shipped envelope (`reporting.shipped_envelope`).
+
+The oracle: a gait of the shipped envelope, run as an ordinary controller
+on the shipped protocol, is that envelope's own vertex, so its paired
+difference with the envelope must vanish on every resample. That holds
+only if the controller ran on the envelope's replicate seeds, episode
+length and velocity readings.
+"""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from snake_suite import cli
+from snake_suite.protocol import tables
+from snake_suite.reporting import replicated, shipped_envelope
+from snake_suite.utils import versions
+
+
+def _slow_envelope_gait() -> str:
+  """The slowest moving gait of the shipped true-scale envelope, as a
+  full-precision controller spec (slow gaits are not chaotic)."""
+  gaits = pd.read_csv(tables.shipped('replicated_envelope_true.csv'))
+  gait = gaits[gaits['velocity_mps'] > 0.01].sort_values(
+      'velocity_mps').iloc[0]
+  return 'gait:' + ','.join(repr(float(gait[k])) for k in (
+      'omega', 'y', 'amplitude_deg', 'lambda_deg'))
+
+
+def test_an_envelope_gait_is_its_own_envelope(tmp_path):
+  spec = _slow_envelope_gait()
+  summary = shipped_envelope.run(tmp_path, {'vertex': spec}, targets=[0.1],
+                                 workers=1, progress=False)
+  table = pd.read_csv(tmp_path / 'comparison.csv')
+  true = table[table['scale'] == 'true'].iloc[0]
+  assert true['replicates'] == shipped_envelope.protocol()['replicates'].k
+  same, _ = versions.compare(summary['envelope_versions'])
+  tolerance = 0.0 if same == versions.SAME else 1e-3 * true['power']
+  assert abs(true['difference']) <= tolerance
+  assert abs(true['difference_ci_low']) <= tolerance
+  assert abs(true['difference_ci_high']) <= tolerance
+  assert set(table['scale']) == set(replicated.SCALES)
+  claims = pd.read_csv(tmp_path / 'claims.csv')
+  assert set(claims['policy']) == {'vertex'}
+
+
+def test_a_rerun_reuses_the_policy_rows(tmp_path, monkeypatch):
+  spec = _slow_envelope_gait()
+  first = shipped_envelope.run(tmp_path, {'vertex': spec}, targets=[0.1],
+                               workers=1, progress=False)
+
+  def no_simulation(*args, **kwargs):
+    raise AssertionError('the policy was simulated again')
+
+  monkeypatch.setattr(replicated, 'evaluate_policy', no_simulation)
+  again = shipped_envelope.run(tmp_path, {'vertex': spec}, targets=[0.1],
+                               workers=1, progress=False)
+  assert again['claims'] == first['claims']
+
+
+def test_bad_scale_is_refused():
+  with pytest.raises(ValueError, match='tracked_scale must be one of'):
+    shipped_envelope.run('unused', {'a': 'ppo:pretrained'}, 'authors')
+  with pytest.raises(ValueError, match='scale must be one of'):
+    shipped_envelope.envelope_rows('fast')
+
+
+@pytest.mark.parametrize('extra, message', [
+    (['--replicates', '4'], '--replicates'),
+    (['--top', '3'], '--top'),
+    (['--variant', 'b=ppo:pretrained'], '--variant'),
+])
+def test_cli_refuses_protocol_options_against_shipped(tmp_path, capsys,
+                                                      extra, message):
+  code = cli.main(['replicates', '--out', str(tmp_path / 'r'),
+                        '--against-shipped', '--policy', 'ppo:pretrained',
+                        *extra])
+  assert code != 0
+  err = capsys.readouterr().err
+  assert "shipped run's protocol" in err and message in err
+
+
+def test_cli_tracked_scale_needs_against_shipped(tmp_path, capsys):
+  code = cli.main(['replicates', '--out', str(tmp_path / 'r'),
+                        '--tracked-scale', 'paper'])
+  assert code != 0
+  assert '--against-shipped' in capsys.readouterr().err
+
+
+def test_envelope_rows_are_the_shipped_seeds():
+  rows = shipped_envelope.envelope_rows('paper')
+  k = shipped_envelope.protocol()['replicates'].k
+  assert sorted(np.unique(rows['replicate'])) == list(range(k))
