@@ -38,7 +38,7 @@ def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys):
   for name in ('report.md', 'comparison.csv', 'summary.json',
                'ppo_results.csv', 'envelope_results.csv', 'episodes.rrd'):
     assert (out / name).is_file(), name
-  for stem in ('figure3', 'figure4', 'figure5'):
+  for stem in ('figure3', 'figure4', 'figure5', 'figure3_replicated'):
     for suffix in ('.png', '.svg'):
       assert (out / (stem + suffix)).stat().st_size > 0
   comparison = pd.read_csv(out / 'comparison.csv')

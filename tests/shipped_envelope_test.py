@@ -91,3 +91,20 @@ def test_envelope_rows_are_the_shipped_seeds():
   rows = shipped_envelope.envelope_rows('paper')
   k = shipped_envelope.protocol()['replicates'].k
   assert sorted(np.unique(rows['replicate'])) == list(range(k))
+
+
+def test_ship_and_read_back(tmp_path, monkeypatch):
+  run_dir, package = tmp_path / 'run', tmp_path / 'pretrained'
+  package.mkdir()
+  spec = _slow_envelope_gait()
+  shipped_envelope.run(run_dir, {'vertex': spec}, targets=[0.1], workers=1,
+                       progress=False)
+  written = shipped_envelope.ship(run_dir, package, 'probe')
+  assert 'replicated_policy_vertex.csv' in written
+  real = tables.shipped
+  monkeypatch.setattr(tables, 'shipped', lambda name: (
+      package / name if (package / name).exists() else real(name)))
+  assert shipped_envelope.shipped('probe')['policies'] == {'vertex': spec}
+  assert shipped_envelope.shipped('absent') is None
+  with pytest.raises(ValueError, match='label must be'):
+    shipped_envelope.ship(run_dir, package, '../x')

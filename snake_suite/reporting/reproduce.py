@@ -7,6 +7,8 @@ gait-equation sets (the lower envelope of the shipped grid and BO tables)
 with the batched engine, and writes a report folder:
 
   figure3/4/5.png|svg   the paper's Figures 3, 4 and 5;
+  figure3_replicated.png|svg   Figure 3 from the shipped replicated run,
+                        on true velocity and the paper's scale, with CIs;
   comparison.csv        per target: PPO velocity and power, the best
                         gait-equation power at the same velocity, saving,
                         P / P_floor;
@@ -226,6 +228,17 @@ def _edges(envelope: pd.DataFrame) -> np.ndarray:
                     envelope['velocity_bin_hi_mps'])
 
 
+def _replicated_figure3(out: pathlib.Path) -> None:
+  """Figure 3 on both scales from the shipped replicated files (drawn,
+  not simulated), where the package ships them."""
+  from snake_suite.reporting import replicated, replicated_figures
+  if replicated.shipped_summary() is None:
+    print('figure3_replicated: this installation ships no replicated run.')
+    return
+  replicated_figures.shipped_figure3_scales(
+      str(out / 'figure3_replicated'), replicated_figures.shipped_extras())
+
+
 def comparison_table(ppo_rows: pd.DataFrame, envelope: pd.DataFrame
                      ) -> pd.DataFrame:
   """Per target: PPO against the best gait-equation power at its speed."""
@@ -346,6 +359,7 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
       ppo_row['velocity_mps'])
   figures.save_figure(ppo_figures.figure5(ppo_row, gait_row),
                       str(out / 'figure5'))
+  _replicated_figure3(out)
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
                           seed) if record else [])
   from snake_suite.reporting import claims
@@ -483,6 +497,12 @@ envelope.
 ## Figure 3: power against velocity
 
 ![Figure 3](figure3.png)
+
+The same on replicates (K episodes per point, 95 % CIs), on true velocity
+and on the paper's scale (the authors' velocity reading), drawn from the
+shipped replicated run:
+
+![Figure 3 on replicates](figure3_replicated.png)
 
 ## Figure 4: the gait-equation baselines
 

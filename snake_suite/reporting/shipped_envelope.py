@@ -131,3 +131,49 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
   fileio.write_text(out / SUMMARY, json.dumps(
       summary, indent=2, default=float) + '\n')
   return summary
+
+
+# --- Shipping a run's results into the package ------------------------------
+
+_TABLES = ('comparison.csv', 'claims.csv', 'seeds.csv')
+
+
+def _check_label(label: str) -> None:
+  if not label or replicated._safe_name(label) != label:
+    raise ValueError(f'label must be a non-empty name of letters, digits, '
+                     f"'-', '_' or '.', got {label!r}.")
+
+
+def ship(run_dir, folder, label: str) -> list[str]:
+  """Copies a finished run into `folder` (the package's `pretrained/`) as
+  `replicated_{label}_*` and each policy's rows as
+  `replicated_policy_{name}.csv`, so its intervals can be recomputed from
+  the shipped files alone; returns the names written."""
+  import shutil
+  _check_label(label)
+  run_dir, folder = pathlib.Path(run_dir), pathlib.Path(folder)
+  summary = json.loads((run_dir / SUMMARY).read_text())
+  written = []
+  for name in _TABLES:
+    target = f'replicated_{label}_{name}'
+    shutil.copyfile(run_dir / name, folder / target)
+    written.append(target)
+  for name in summary['policies']:
+    target = f'replicated_policy_{replicated._safe_name(name)}.csv'
+    shutil.copyfile(
+        run_dir / replicated.POLICY_FOLDER /
+        f'{replicated._safe_name(name)}.csv', folder / target)
+    written.append(target)
+  target = f'replicated_{label}_summary.json'
+  (folder / target).write_text(json.dumps(summary, indent=2) + '\n')
+  return [target, *written]
+
+
+def shipped(label: str) -> dict | None:
+  """The summary of the run shipped as `label`, None if not shipped."""
+  _check_label(label)
+  try:
+    return json.loads(
+        tables.shipped(f'replicated_{label}_summary.json').read_text())
+  except FileNotFoundError:
+    return None
