@@ -66,7 +66,7 @@ import pandas as pd
 import tqdm
 
 from snake_suite.agents import gait, gait_engine, search
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, replicates
 from snake_suite.utils import locks
 
 KIND = 'bayesopt'
@@ -330,9 +330,18 @@ def _jsonable(value):
   return value
 
 
+def objective_replicates(k: int) -> replicates.Replicates:
+  """The replicates a K-episode objective averages: the protocol's
+  perturbation on the selection seeds, so that figures reported on the
+  report seeds are never the ones the search maximised."""
+  return replicates.Replicates(k=k, first_seed=replicates.SELECTION_SEED)
+
+
 def bayesopt_settings(bands, convention, n_startup, n_guided, objective, steps,
-                      skip, seed, task_kwargs) -> dict:
-  return {'bands': [int(k) for k in bands], 'convention': convention,
+                      skip, seed, task_kwargs, k: int = 1) -> dict:
+  extra = {} if k == 1 else {  # K = 1 keeps older folders resumable.
+      'replicates': objective_replicates(k).as_dict()}
+  return {**extra, 'bands': [int(k) for k in bands], 'convention': convention,
           'bounds': {study_name(k): {name: [float(b) for b in bounds]
                                      for name, bounds in
                                      band_bounds(k, convention).items()}
@@ -361,7 +370,8 @@ def bayesopt(out_dir: str, *,
              nthread: int = gait_engine.DEFAULT_THREADS,
              executor: str = 'local', address: str | None = None,
              task_kwargs: Mapping | None = None, progress: bool = True,
-             max_rounds: int | None = None) -> pd.DataFrame | None:
+             max_rounds: int | None = None,
+             replicate_episodes: int = 1) -> pd.DataFrame | None:
   """Runs (or resumes) the paper's 12 BO trials into `out_dir`.
 
   Args:
@@ -379,6 +389,13 @@ def bayesopt(out_dir: str, *,
     task_kwargs: Task or snake constants.
     progress: Show a tqdm bar.
     max_rounds: Stop after this many rounds (tests; None: until done).
+    replicate_episodes: K. 1: each evaluation is one episode from the
+      unperturbed start (the paper's protocol). K > 1: the objective is the
+      mean over K episodes from the perturbed starts of
+      `objective_replicates(K)` (single episodes of fast gaits are chaotic,
+      so a single-episode search chases lucky draws); each row is then the
+      replicates' mean, with `replicates` and the objective's sd across
+      them. Costs K times the simulation.
 
   Returns:
     Every evaluation as a table once all studies are done, else None.
@@ -390,6 +407,10 @@ def bayesopt(out_dir: str, *,
   """
   check_objective(objective)
   gait.check_convention(convention)
+  if (isinstance(replicate_episodes, bool) or not isinstance(
+      replicate_episodes, (int, np.integer)) or replicate_episodes < 1):
+    raise ValueError('replicate_episodes must be an integer >= 1, got '
+                     f'{replicate_episodes!r}.')
   if n_startup < 1 or n_guided < 0:
     raise ValueError(f'need n_startup >= 1 and n_guided >= 0, got '
                      f'{n_startup}, {n_guided}.')
@@ -403,7 +424,8 @@ def bayesopt(out_dir: str, *,
   for k in bands:
     gait.omega_band(k)  # validates
   settings = bayesopt_settings(bands, convention, n_startup, n_guided,
-                               objective, steps, skip, seed, task_kwargs)
+                               objective, steps, skip, seed, task_kwargs,
+                               int(replicate_episodes))
   with locks.folder_lock(out_dir):
     search.claim_folder(out_dir, KIND, settings)
     return _run_studies(out_dir, settings, nthread=nthread,
@@ -447,7 +469,14 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   engine_kwargs = {'steps': steps, 'skip': skip, 'seed': seed,
                    'convention': convention,
                    'task_kwargs': dict(task_kwargs or {})}
-  runner = None
+  if 'replicates' in settings:  # one engine per replicate seed.
+    replicate_set = replicates.Replicates(**settings['replicates'])
+    per_seed = [{**engine_kwargs, 'seed': s,
+                 'task_kwargs': replicate_set.task_kwargs(task_kwargs)}
+                for s in replicate_set.seeds]
+  else:
+    per_seed = [engine_kwargs]
+  runners = None
   rounds = 0
   try:
     while max_rounds is None or rounds < max_rounds:
@@ -458,12 +487,13 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
       batch = [(s, t) for s, t in batch if t is not None]
       if not batch:
         break
-      if runner is None:
-        runner = search.make_executor(executor, engine_kwargs, nthread,
-                                      address)
+      if runners is None:
+        runners = [search.make_executor(executor, kwargs, nthread, address)
+                   for kwargs in per_seed]
       params = pd.DataFrame([{gait.PARAMETER_COLUMNS[k]: p[k]
                               for k in OPTIMISED} for _, (_, p) in batch])
-      table = search.run_batch(runner, params)
+      table = replicate_mean([search.run_batch(r, params) for r in runners],
+                             OBJECTIVES[objective])
       for (s, (number, _)), row in zip(batch, table.to_dict('records')):
         try:
           s.tell(number, objective_value(row, objective), row)
@@ -473,8 +503,8 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
       rounds += 1
   finally:
     bar.close()
-    if runner is not None:
-      runner.close()
+    for r in runners or ():
+      r.close()
   search.check_claimed(out_dir)  # else the log would recreate the folder.
   search.log_run(out_dir, {'started': started,
                            'wall_s': time.perf_counter() - start_time,
@@ -489,6 +519,39 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   evaluation.write_table(best_per_study(table),
                          os.path.join(out_dir, BEST_TABLE))
   return table
+
+
+# Columns that name an episode rather than measure it: kept from the first
+# replicate (so `seed` is the first of the K consecutive seeds).
+_IDENTITY_COLUMNS = ['seed', 'steps', 'skip', 'target_velocity_mps']
+
+
+def replicate_mean(tables: Sequence[pd.DataFrame], column: str
+                   ) -> pd.DataFrame:
+  """Row i of the result: the mean of row i over the replicates' tables.
+
+  One table is returned as it is (the single-episode protocol, bit for
+  bit). Otherwise numeric columns are averaged over the replicates that
+  did not diverge, `diverged` says whether any did, and `replicates` and
+  `<column>_sd` (the objective column's sd across replicates, ddof 1) are
+  added.
+  """
+  if len(tables) == 1:
+    return tables[0]
+  stacked = pd.concat(tables, keys=range(len(tables)),
+                      names=['replicate', 'row'])
+  diverged = stacked['diverged'].astype(bool)
+  kept = stacked[~diverged]
+  numeric = kept.select_dtypes('number').groupby(level='row')
+  out = tables[0].copy()
+  means = numeric.mean().reindex(out.index)
+  for name in means.columns.difference(_IDENTITY_COLUMNS):
+    out[name] = means[name]
+  out['diverged'] = diverged.groupby(level='row').any().to_numpy()
+  out['replicates'] = len(tables)
+  out[f'{column}_sd'] = numeric[column].std(ddof=1).reindex(
+      out.index).to_numpy()
+  return out
 
 
 # SQLite's result codes for a database file that is damaged: only these

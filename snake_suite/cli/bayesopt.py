@@ -24,6 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="'appv' (default, the paper's purpose), 'cot', "
                            "'p_over_floor' (minimised), or 'velocity' (the "
                            "authors' code: maximised head progress)")
+  parser.add_argument('--replicates', type=arguments.positive_int,
+                      default=1,
+                      help='K: the objective is the mean over K episodes '
+                           "from the protocol's perturbed starts (selection "
+                           'seeds); 1 (default): one unperturbed episode, '
+                           "the paper's protocol")
   parser.add_argument('--max-rounds', type=arguments.positive_int,
                       default=None,
                       help='stop after this many rounds (resume later)')
@@ -37,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
       skip=args.skip, seed=args.seed, nthread=args.threads,
       executor=args.executor, address=args.address,
       task_kwargs=args.task_kwargs or None, progress=not args.no_progress,
-      max_rounds=args.max_rounds)
+      max_rounds=args.max_rounds, replicate_episodes=args.replicates)
   if table is None:
     print(f'partial run saved in {args.out}; rerun the same command to '
           'resume.')
