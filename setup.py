@@ -50,6 +50,8 @@ setup(
         'pandas>=2.0',
         # Bootstrap confidence intervals of the replicated protocol.
         'scipy>=1.11',
+        # CMA-ES for the shaped-wave gait search (agents/wave_search.py).
+        'cma>=3.3',
     ],
     extras_require={
         'test': ['pytest>=8', 'ruff>=0.6', 'gymnasium>=1.0', 'imageio>=2.30',
