@@ -2,6 +2,8 @@
 
     gait:OMEGA,Y,A,LAMBDA      the gait equation (A, LAMBDA in degrees);
                                `gait:...:paper` for the printed convention
+    wave:H:V1,V2,...           the shaped travelling wave (`wave_gait`),
+                               H harmonics, its flat parameter vector
     ppo:pretrained             the shipped PPO policy
     ppo:NAME                   a shipped variant (`ppo.shipped_variants()`)
     ppo:PATH                   a PPO checkpoint or exported policy file
@@ -31,11 +33,11 @@ from typing import Any, Callable
 
 __all__ = ['KINDS', 'GAIT_FIELDS', 'ControllerUnavailableError',
     'UserControllerError', 'UserPolicy', 'Controller',
-    'parse_gait', 'gait_controller', 'ppo_controller', 'user_controller',
-    'resolve']
+    'parse_gait', 'gait_controller', 'wave_controller', 'ppo_controller',
+    'user_controller', 'resolve']
 
 Policy = Callable[[Any], Any]
-KINDS = ('gait', 'ppo')
+KINDS = ('gait', 'wave', 'ppo')
 GAIT_FIELDS = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
 
 
@@ -111,6 +113,34 @@ def gait_controller(params: dict[str, float], convention: str | None = None,
       make=lambda: gait.GaitEquation(*values, convention=convention),
       metadata=dict(controller='gait_equation', parameters=dict(params),
                     convention=convention, **metadata))
+
+
+def wave_controller(harmonics: int, parameters, **metadata: Any
+                    ) -> Controller:
+  """The shaped travelling wave (`wave_gait.WaveGait`), checked now."""
+  from snake_suite.agents import wave_gait
+  vector = tuple(float(v) for v in parameters)
+  wave_gait.WaveGait(vector, harmonics)  # validates
+  spec = f'wave:{harmonics}:' + ','.join(repr(v) for v in vector)
+  return Controller(
+      name='wave', spec=spec,
+      make=lambda: wave_gait.WaveGait(vector, harmonics),
+      metadata=dict(controller='wave_gait', harmonics=int(harmonics),
+                    parameters=list(vector), **metadata))
+
+
+def _parse_wave(rest: str) -> Controller:
+  """'H:V1,V2,...' -> the wave controller; ValueError on a malformed one."""
+  head, sep, values = rest.partition(':')
+  try:
+    harmonics = int(head)
+    vector = [float(v) for v in values.split(',')]
+  except ValueError:
+    raise ValueError(f'a wave gait is wave:H:V1,V2,... (H harmonics, then '
+                     f'its parameters), got wave:{rest!r}.') from None
+  if not sep:
+    raise ValueError(f'a wave gait is wave:H:V1,V2,..., got wave:{rest!r}.')
+  return wave_controller(harmonics, vector)
 
 
 def ppo_controller(source: str) -> Controller:
@@ -210,6 +240,8 @@ def resolve(spec: str) -> Controller:
   if kind == 'gait':
     values, _, convention = rest.partition(':')
     return gait_controller(parse_gait(values), convention or None)
+  if kind == 'wave':
+    return _parse_wave(rest)
   if kind == 'ppo':
     return ppo_controller(rest)
   return user_controller(kind, rest)
