@@ -37,6 +37,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
                                    'Table 1 (resumable)'),
     'bayesopt': ('bayesopt', 'Bayesian optimisation of the gait equation '
                              'per omega band (resumable)'),
+    'wave-search': ('wave_search', 'CMA-ES over the shaped wave gait: '
+                                   'least power at a tracked speed '
+                                   '(resumable)'),
     'train': ('train', 'train the PPO gait controller (resumable)'),
     'figure4': ('figure4', "the paper's Figure 4: power against velocity "
                            'of the grid search and BO'),

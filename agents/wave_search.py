@@ -1,0 +1,306 @@
+"""CMA-ES over the shaped wave (`wave_gait`): least power at a tracked speed.
+
+The problem, per target velocity v_t:
+
+    minimise   mean power P over K replicate episodes
+    subject to |mean v - v_t| <= tolerance           (v: true velocity)
+
+solved by CMA-ES (the `cma` package) on the exact L1 penalty
+
+    f = P + rho * max(0, |v - v_t| - tolerance),
+
+with rho = 1e4 W per m/s. Why this penalty: for rho above the magnitude of
+the constraint's Lagrange multiplier (here dP/dv along the best gaits,
+about 300-600 W per m/s on this robot), the unconstrained minimum of an
+L1 penalty *is* the constrained minimum, not an approximation of it (the
+exact-penalty theorem); 1e4 is over 15 times that, so a gait 1 mm/s out of
+tolerance pays 10 W, more than it could save. A quadratic penalty would
+need rho -> infinity for the same. Diverged episodes count as `DIVERGED`.
+
+Each generation's candidates run on the same K perturbed starts (the
+protocol's perturbation, on selection seeds: common random numbers rank
+candidates by the gait, not by the draw) as N = population x K copies of
+one vector env. The search starts from the shipped replicated envelope's
+gait nearest v_t, so it begins at the gait-equation baseline. The best
+feasible candidate (by its selection-seed figures) is then reported on the
+protocol's fresh report replicates (`protocol.replicates.REPORT`): the
+search's own figures carry its winner's curse, the report's do not.
+
+Resumable: every finished generation is written atomically to
+`generations.json`; a rerun replays them into a fresh CMA-ES (which, for
+the same seed, asks for the same candidates: checked, not assumed) and
+continues, so a run killed mid-generation resumes to the same result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from snake_suite.agents import controllers, search, wave_gait
+from snake_suite.protocol import evaluation, replicates
+from snake_suite.utils import fileio, locks
+
+__all__ = ['DIVERGED', 'PENALTY_W_PER_MPS', 'WaveSearchConfig',
+           'evaluate_candidates', 'penalised', 'run']
+
+KIND = 'wave_search'
+LOG = 'generations.json'
+RESULT = 'result.json'
+REPORT_ROWS = 'report_rows.csv'
+PENALTY_W_PER_MPS = 1e4  # rho; see the module doc.
+DIVERGED = 1e6  # f of a candidate whose episode diverged, W.
+
+
+@dataclasses.dataclass(frozen=True)
+class WaveSearchConfig:
+  """One search; every field is validated, and named when bad.
+
+  Attributes:
+    target_velocity: v_t, m/s of true velocity.
+    harmonics: H of the wave shape (>= 1).
+    population: CMA-ES candidates per generation (>= 2).
+    generations: Generations to run (>= 1).
+    replicates: K episodes per candidate (selection seeds).
+    sigma0: CMA-ES's initial step, in the unit box of the bounds.
+    tolerance_mps: The tracking constraint's tolerance.
+    steps, skip: The protocol's episode length and discarded steps.
+    seed: CMA-ES's seed (its own RNG; the episodes are seeded by the
+      replicates).
+    nthread: Physics threads of the vector env.
+  """
+  target_velocity: float
+  harmonics: int = 3
+  population: int = 12
+  generations: int = 60
+  replicates: int = 4
+  sigma0: float = 0.1
+  tolerance_mps: float = 0.01
+  steps: int = evaluation.EPISODE_STEPS
+  skip: int = evaluation.SKIP_STEPS
+  seed: int = 0
+  nthread: int = 2
+
+  def __post_init__(self):
+    wave_gait.check_harmonics(self.harmonics)
+    for name, low in (('population', 2), ('generations', 1),
+                      ('replicates', 1), ('nthread', 1), ('seed', 0)):
+      value = getattr(self, name)
+      if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+          or value < low):
+        raise ValueError(f'{name} must be an integer >= {low}, got '
+                         f'{value!r}.')
+    for name in ('target_velocity', 'sigma0', 'tolerance_mps'):
+      value = getattr(self, name)
+      if not (isinstance(value, (int, float, np.floating))
+              and math.isfinite(value) and value > 0):
+        raise ValueError(f'{name} must be a finite number > 0, got '
+                         f'{value!r}.')
+    evaluation.check_protocol(self.steps, self.skip)
+
+  def settings(self) -> dict:
+    """What the results depend on (not nthread): a rerun must match."""
+    out = dataclasses.asdict(self)
+    out.pop('nthread')
+    out['penalty_w_per_mps'] = PENALTY_W_PER_MPS
+    out['selection'] = self.selection().as_dict()
+    return out
+
+  def selection(self) -> replicates.Replicates:
+    return replicates.Replicates(k=self.replicates,
+                                 first_seed=replicates.SELECTION_SEED)
+
+
+def penalised(velocity, power, target: float, tolerance: float,
+              diverged=False) -> np.ndarray:
+  """f of each candidate (see the module doc)."""
+  velocity, power = np.asarray(velocity, float), np.asarray(power, float)
+  excess = np.maximum(0.0, np.abs(velocity - target) - tolerance)
+  f = power + PENALTY_W_PER_MPS * excess
+  bad = np.asarray(diverged, bool) | ~np.isfinite(f)
+  return np.where(bad, DIVERGED, f)
+
+
+def evaluate_candidates(vectors: np.ndarray, config: WaveSearchConfig
+                        ) -> dict[str, np.ndarray]:
+  """Each candidate's mean true velocity and power over its K episodes.
+
+  All candidates x replicates step together as one vector env; the
+  figures are the protocol's (means over the steps after `skip`).
+
+  Returns:
+    {'velocity', 'power', 'diverged'}, each (candidates,).
+  """
+  from snake_suite.wrappers import vector
+  vectors = np.asarray(vectors, dtype=np.float64)
+  n, k = len(vectors), config.replicates
+  selection = config.selection()
+  seeds = [s for _ in range(n) for s in selection.seeds]
+  task_kwargs = selection.task_kwargs(
+      {'target_velocity': config.target_velocity,
+       'episode_steps': config.steps})
+  copies = np.repeat(vectors, k, axis=0)
+  velocity = np.zeros(n * k)
+  power = np.zeros(n * k)
+  diverged = np.zeros(n * k, bool)
+  venv = vector.make('snake', 'track_velocity', n * k, task_kwargs,
+                     seed=seeds, nthread=config.nthread,
+                     on_divergence='reset')
+  try:
+    batch = venv.reset()
+    for step in range(config.steps):
+      heading = np.asarray(batch.observation['heading_error'])[:, 0]
+      batch = venv.step(wave_gait.actions(copies, step, heading,
+                                          harmonics=config.harmonics))
+      diverged |= batch.diverged
+      if step >= config.skip:
+        velocity += np.nan_to_num(batch.info['velocity'])
+        power += np.nan_to_num(batch.info['power'])
+  finally:
+    venv.close()
+  window = config.steps - config.skip
+  shape = (n, k)
+  return {'velocity': (velocity / window).reshape(shape).mean(1),
+          'power': (power / window).reshape(shape).mean(1),
+          'diverged': diverged.reshape(shape).any(1)}
+
+
+def start_vector(config: WaveSearchConfig) -> np.ndarray:
+  """The shipped replicated envelope's gait nearest v_t, as a wave."""
+  from snake_suite.protocol import tables
+  gaits = pd.read_csv(tables.shipped('replicated_envelope_true.csv'))
+  gaits = gaits[np.isfinite(gaits['velocity_mps'])]
+  row = gaits.loc[(gaits['velocity_mps'] - config.target_velocity
+                   ).abs().idxmin()]
+  return wave_gait.from_gait_equation(
+      row['omega'], row['y'], row['amplitude_deg'], row['lambda_deg'],
+      harmonics=config.harmonics)
+
+
+class _Box:
+  """The search's unit box [0, 1]^P over `wave_gait.bounds`."""
+
+  def __init__(self, harmonics: int):
+    self.low, self.high = wave_gait.bounds(harmonics)
+
+  def to_unit(self, x):
+    return np.clip((np.asarray(x) - self.low) / (self.high - self.low), 0, 1)
+
+  def from_unit(self, u):
+    return self.low + np.asarray(u) * (self.high - self.low)
+
+
+def _strategy(config: WaveSearchConfig, x0_unit: np.ndarray):
+  import cma
+  return cma.CMAEvolutionStrategy(
+      list(x0_unit), config.sigma0,
+      {'popsize': config.population, 'bounds': [0.0, 1.0],
+       'seed': config.seed + 1,  # cma treats seed 0 as "random".
+       'verbose': -9, 'maxiter': config.generations})
+
+
+def _replay(es, log: Sequence[dict]) -> None:
+  """Feeds the logged generations to a fresh strategy; the same seed must
+  ask for the same candidates, else the log is not this run's."""
+  for g, entry in enumerate(log):
+    asked = np.asarray(es.ask())
+    logged = np.asarray(entry['unit_candidates'])
+    if asked.shape != logged.shape or not np.array_equal(asked, logged):
+      raise ValueError(f'{LOG} generation {g} does not replay: CMA-ES asks '
+                       'for other candidates than the log holds (another '
+                       'cma release, or an edited log); rerun into a new '
+                       'folder.')
+    es.tell(list(asked), list(entry['f']))
+
+
+def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
+        max_generations: int | None = None) -> dict | None:
+  """Runs or resumes the search into `out_dir`.
+
+  Args:
+    out_dir: The run's folder.
+    config: The search.
+    progress: Print one line per generation.
+    max_generations: Stop after this many new generations (tests).
+
+  Returns:
+    The result (also `result.json`) once every generation ran and the best
+    candidate was reported on the report replicates, else None.
+  """
+  settings = config.settings()
+  box = _Box(config.harmonics)
+  with locks.folder_lock(out_dir):
+    search.claim_folder(out_dir, KIND, settings)
+    log_path = os.path.join(out_dir, LOG)
+    log = fileio.read_json(log_path) if os.path.exists(log_path) else []
+    es = _strategy(config, box.to_unit(start_vector(config)))
+    _replay(es, log)
+    started, new = time.perf_counter(), 0
+    while len(log) < config.generations and (
+        max_generations is None or new < max_generations):
+      unit = np.asarray(es.ask())
+      figures = evaluate_candidates(box.from_unit(unit), config)
+      f = penalised(figures['velocity'], figures['power'],
+                    config.target_velocity, config.tolerance_mps,
+                    figures['diverged'])
+      es.tell(list(unit), list(f))
+      log.append({'unit_candidates': unit.tolist(), 'f': f.tolist(),
+                  'velocity': figures['velocity'].tolist(),
+                  'power': figures['power'].tolist(),
+                  'diverged': figures['diverged'].tolist()})
+      fileio.write_json(log_path, log)
+      new += 1
+      if progress:
+        print(f'generation {len(log)}/{config.generations}: best f '
+              f'{f.min():.3f} W, v {figures["velocity"][f.argmin()]:.4f} '
+              f'm/s', flush=True)
+    search.check_claimed(out_dir)
+    search.log_run(out_dir, {'started': search.utc_now(),
+                             'wall_s': time.perf_counter() - started,
+                             'generations': new,
+                             'load_average_at_end': list(os.getloadavg())})
+    if len(log) < config.generations:
+      return None
+    done = os.path.join(out_dir, RESULT)
+    if os.path.exists(done):  # reported before: nothing is simulated again.
+      return fileio.read_json(done)
+    return _report(out_dir, config, box, log)
+
+
+def _report(out_dir: str, config: WaveSearchConfig, box: _Box,
+            log: Sequence[dict]) -> dict:
+  """The best feasible candidate, reported on fresh replicates."""
+  unit = np.concatenate([np.asarray(g['unit_candidates']) for g in log])
+  velocity = np.concatenate([g['velocity'] for g in log])
+  power = np.concatenate([g['power'] for g in log])
+  f = np.concatenate([g['f'] for g in log])
+  feasible = np.abs(velocity - config.target_velocity) <= config.tolerance_mps
+  pick = (np.flatnonzero(feasible)[np.argmin(power[feasible])]
+          if feasible.any() else int(np.argmin(f)))
+  vector = box.from_unit(unit[pick])
+  controller = controllers.wave_controller(config.harmonics, vector)
+  results = replicates.evaluate(controller.make(), config.target_velocity,
+                                replicates.REPORT, config.steps, config.skip)
+  rows = evaluation.results_table(
+      [{'replicate': r, **res.as_row(controller=controller.spec)}
+       for r, res in enumerate(results)], leading=('replicate',))
+  evaluation.write_table(rows, os.path.join(out_dir, REPORT_ROWS))
+  summary = {
+      'spec': controller.spec, 'feasible_in_search': bool(feasible[pick]),
+      'search': {'velocity_mps': float(velocity[pick]),
+                 'power_w': float(power[pick]), 'f': float(f[pick]),
+                 'evaluations': int(len(f))},
+      'report': {name: replicates.figure_intervals(
+          rows[name].to_numpy(float)) for name in (
+              'velocity_mps', 'authors_velocity_mps', 'power_w',
+              'p_over_floor')},
+      'report_replicates': replicates.REPORT.as_dict(),
+      'config': config.settings()}
+  fileio.write_json(os.path.join(out_dir, RESULT), summary)
+  return summary
