@@ -66,6 +66,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "on the shipped run's protocol (K, seeds, steps) "
                            'instead of choosing the envelope again; '
                            'simulates only the policies')
+  parser.add_argument('--paper-claims', action='store_true',
+                      help="the paper's four other claims (linear power, BO "
+                           'against the grid, gait type, head joint) on '
+                           "the shipped run's replicates, each decided by "
+                           'its interval')
   parser.add_argument('--tracked-scale', choices=('true', 'paper'),
                       default='true',
                       help="with --against-shipped: the scale the policies "
@@ -107,9 +112,41 @@ def _against_shipped(args: argparse.Namespace) -> int:
   return 0
 
 
+def _paper_claims(args: argparse.Namespace) -> int:
+  import json
+  import pathlib
+
+  from snake_suite.agents import controllers
+  from snake_suite.protocol import evaluation as evaluation_
+  from snake_suite.reporting import paper_claims, replicated
+  from snake_suite.utils import fileio, versions
+  changed = [f"--{name.replace('_', '-')}" for name, default
+             in _PROTOCOL_OPTIONS.items() if getattr(args, name) != default]
+  if changed or args.policy or args.variant or args.against_shipped:
+    raise CommandError("--paper-claims uses the shipped run's policy and "
+                       'protocol; drop ' + ', '.join(
+                           changed + ['--policy'] * bool(args.policy) +
+                           ['--variant'] * bool(args.variant) +
+                           ['--against-shipped'] * args.against_shipped)
+                       + '.')
+  inputs = paper_claims.shipped_inputs()
+  table, numbers = paper_claims.measure(
+      inputs['policy'], inputs['envelope'],
+      controllers.resolve(inputs['spec']).make())
+  out = pathlib.Path(args.out)
+  evaluation_.write_table(table, out / 'paper_claims.csv')
+  fileio.write_text(out / 'paper_claims.json', json.dumps(
+      {'numbers': numbers, 'versions': versions.environment()}, indent=2,
+      default=float) + '\n')
+  print(replicated.format_claims(table))
+  return 0
+
+
 def run(args: argparse.Namespace) -> int:
   from snake_suite.agents import robust_envelope
   from snake_suite.reporting import ppo_report, replicated
+  if args.paper_claims:
+    return _paper_claims(args)
   if args.against_shipped:
     return _against_shipped(args)
   if args.tracked_scale != 'true':

@@ -94,14 +94,16 @@ def _least_appv(table: pd.DataFrame) -> float:
 
 def gait_type(policy: Callable[[dm_env.TimeStep], np.ndarray],
               target_velocity: float, steps: int = 400, skip: int = 200,
-              seed: int = 0) -> dict[str, float]:
+              seed: int = 0, task_kwargs: dict | None = None
+              ) -> dict[str, float]:
   """Standstill fraction and body waves of a controller's gait.
 
   Runs one episode at `target_velocity` and, after `skip` steps, averages
   over steps: the fraction of joints with |dphi| < STANDSTILL_RAD_S, and
   the number of waves along the body (half the sign changes of phi_1..N).
   """
-  env = evaluation.make_environment(target_velocity, steps, seed)
+  env = evaluation.make_environment(target_velocity, steps, seed,
+                                   task_kwargs)
   timestep = env.reset()
   still, waves = [], []
   for k in range(steps):
