@@ -27,7 +27,7 @@ joint angle clipped to +-90 deg and mapped linearly onto the action range
 (+-1.5 <-> +-90 deg, the paper's text). Grid as printed: A 40-180 deg
 (15 values), lambda 40-120 deg (9).
 
-The README's table "Paper against code" lists these differences.
+The table in docs/robot.md, "Paper against code" lists these differences.
 `actions` computes a step's actions for a whole batch of parameter sets at
 once; the policy and the batched engine both call it, so both engines see
 bit-identical controls.

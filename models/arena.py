@@ -33,7 +33,7 @@ FLOOR_FRICTION = (1.0, 0.05, 0.00001)
 # geom pair: their wheels touched down at 0.01 m. MuJoCo 3.x/4.x adds the two
 # margins (tested: a 0.01 + 0.01 pair rests at 0.02 m), so the floor gets
 # none here and each pair keeps the authors' effective 0.01 m from the
-# snake's geoms (README, "Paper against code" and "Validation").
+# snake's geoms (docs/robot.md, "Paper against code"; docs/validation.md, "Validation against the authors' logs").
 FLOOR_MARGIN = 0.0
 # MuJoCo's friction cones: the authors' pyramidal one is the default.
 CONES = ('pyramidal', 'elliptic')

@@ -505,7 +505,7 @@ def _raw_feature(kind: str, elements, index: int | None = None):
   The same values as `observable.MJCFFeature(kind, elements)`, read from
   the raw array with indices looked up once per compiled physics: the
   binding's per-call synchronisation was most of the observation cost of a
-  step (README, "Speed").
+  step (docs/benchmarks.md, "Speed").
   """
   address = {'qpos': 'qposadr', 'qvel': 'dofadr', 'qfrc_actuator': 'dofadr',
              'sensordata': 'adr'}[kind]

@@ -1,6 +1,6 @@
 """One-way layering, kept by parsing every module's imports.
 
-Layers, low to high (README, "Architecture"); a module may import its own
+Layers, low to high (docs/architecture.md, "Architecture"); a module may import its own
 layer and those below, never above:
 
   0  snake_suite.utils, snake_suite.models    files, timing; robot, arena

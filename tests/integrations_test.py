@@ -131,26 +131,27 @@ def test_replay_serve_prints_its_urls(monkeypatch, capsys):
   assert served['connect_to'] == 'rerun+http://127.0.0.1:9876/proxy'
 
 
-def _readme_block_after(heading: str) -> str:
+def _block_after(page: str, heading: str) -> str:
   import re
-  text = (ROOT / 'README.md').read_text()
+  text = (ROOT / page).read_text()
   match = re.compile(r'```python\n(.*?)```', re.S).search(
       text, text.index(heading))
   return match.group(1)
 
 
-@pytest.mark.parametrize('heading', ['## Using the suite',
-                                     '<!-- adding-a-task:'])
-def test_readme_blocks_run_standalone(heading, tmp_path):
+@pytest.mark.parametrize('page, heading', [
+    ('README.md', '## Quick start'),
+    ('docs/architecture.md', '<!-- adding-a-task:')])
+def test_doc_blocks_run_standalone(page, heading, tmp_path):
   """Each block as its own script in a fresh interpreter, outside the
   repository: no earlier import may set anything up for it."""
   import subprocess
   script = tmp_path / 'block.py'
-  script.write_text(_readme_block_after(heading))
+  script.write_text(_block_after(page, heading))
   result = subprocess.run([sys.executable, str(script)], cwd=tmp_path,
                           capture_output=True, text=True, timeout=300)
   assert result.returncode == 0, result.stderr
-  if heading == '## Using the suite':
+  if heading == '## Quick start':
     velocity = float(result.stdout.split()[0])
     assert velocity > 0.02  # the gait slithers, not the 6 mm/s crawl.
 

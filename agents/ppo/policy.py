@@ -185,7 +185,7 @@ def _is_int(minimum: int, maximum: float = math.inf):
 
 
 # The longest run a config accepts: 3,000 times the paper's 3 M steps,
-# about two months at the README's 2,000 vector steps/s; beyond it a typo
+# about two months at 2,000 vector steps/s (docs/benchmarks.md, "Speed"); beyond it a typo
 # (10**30) would only be found out as a run that never ends.
 MAX_TOTAL_TIMESTEPS = 10**10
 

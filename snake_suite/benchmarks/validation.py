@@ -124,7 +124,7 @@ def run(out_dir: str, *, task_kwargs: Mapping | None = None,
 
 
 def format_table(table: pd.DataFrame) -> str:
-  """The comparison as the README's markdown table."""
+  """The comparison as a markdown table (docs/validation.md, "The band-level comparison")."""
   lines = ['| omega band (pi rad/s) | fastest v, authors (m/s) | fastest v, '
            'ours | ratio | P/v of fast gaits, authors (W s/m) | ours | '
            'ratio | within 25 % |', '|---|---|---|---|---|---|---|---|']
@@ -243,7 +243,7 @@ def per_set(bands=AUTHORS_BANDS, replicate_set=None, steps: int = 1000,
 
 
 def format_per_set(bands: pd.DataFrame) -> str:
-  """The per-band summary as the README's markdown table."""
+  """The per-band summary as a markdown table (docs/validation.md, "Set by set")."""
   lines = ['| omega band (pi rad/s) | sets | v / v_log, median (IQR) | '
            'P / P_log, median (IQR) | Spearman v | within goal |',
            '|---|---|---|---|---|---|']

@@ -15,7 +15,7 @@ from snake_suite import suite
 from snake_suite.cli import CommandError, arguments
 from snake_suite.physics import energy
 
-# The grid's most efficient gait near 0.15 m/s (README, Figure 4), so that
+# The grid's most efficient gait near 0.15 m/s (docs/benchmarks.md, "Speed": Figure 4), so that
 # the demo's velocity reward against v_t = 0.15 m/s means something: the
 # authors' convention, omega in pi rad/s.
 DEMO_GAIT = (1.0, 0.3, 110.0, 100.0)  # omega, y, A (deg), lambda (deg)

@@ -135,7 +135,7 @@ def _estimate_text(budget: reproduce.Budget) -> str:
   from snake_suite.benchmarks import env_speed
   env_rate = env_speed.bench_env(steps=100, rounds=1).env_steps_per_s
   # Two rollout threads run about 2x one environment's raw physics; PPO
-  # collects with the environment plus policy work (README, "Speed").
+  # collects with the environment plus policy work (docs/benchmarks.md, "Speed").
   estimate = reproduce.estimate_seconds(budget, env_rate, 2.0 * env_rate,
                                         0.5 * env_rate)
   parts = ', '.join(f'{k} ~{v / 60:.1f} min' for k, v in estimate.items())

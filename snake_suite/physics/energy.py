@@ -88,7 +88,7 @@ def power_floor(velocity, n_wheels: int, damping: float, radius: float,
                 normal_force: float, friction: float) -> np.ndarray:
   """Least mean actuator power any gait needs to progress at `velocity`.
 
-  Derivation (README, "The power floor"). In steady state the actuators'
+  Derivation (docs/energy.md, "The power floor"). In steady state the actuators'
   mean net power equals the mean dissipation, and sum |tau dphi| is at least
   the net power. The only dissipative elements besides the actuators are the
   wheel dampers (c omega^2 each) and sliding friction at the wheel contacts.

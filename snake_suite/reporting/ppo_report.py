@@ -106,7 +106,8 @@ def evaluate_policy(policy, name: str,
 
 
 def summarise(table: pd.DataFrame) -> dict:
-  """The README's figures: tracking error, power vs envelope, P / P_floor."""
+  """The evaluation's headline figures: tracking error, power vs envelope,
+  P / P_floor."""
   def number(value):
     return None if not np.isfinite(value) else float(value)
 

@@ -150,7 +150,7 @@ def snake_reward(target: float, velocity: float, p_hat: float) -> float:
 # A fixed value for every episode, or a (min, max) range drawn uniformly at
 # each episode start.
 Variation = Union[float, tuple[float, float]]
-# The task options that make a robustness variant (README, "Robustness
+# The task options that make a robustness variant (docs/tasks.md, "Robustness
 # variants"); every task built on TrackVelocity takes them.
 ROBUSTNESS_OPTIONS = ('floor_friction', 'mass_scale', 'wheel_hinge_damping',
                       'damaged_joints', 'initial_joint_noise',
@@ -419,7 +419,7 @@ class TrackVelocity(composer.Task):
                reward_velocity: str = DEFAULT_READING):
     """Builds the task.
 
-    The last six arguments are the robustness variants (README,
+    The last six arguments are the robustness variants (docs/tasks.md,
     "Robustness variants"): options of every task built on this one, all
     off by default, when the task's numbers are exactly those without them.
     A `Variation` is a number (a fixed value for every episode) or a
@@ -1215,7 +1215,7 @@ class SnakeEnvironment(composer.Environment):
   meaning. `step` follows `composer.Environment.step` hook for hook,
   except that the physics substeps run in `TrackVelocity.run_substeps`
   instead of one Python round trip through every hook per substep: that
-  round trip was most of the overhead composer adds to raw MuJoCo (README,
+  round trip was most of the overhead composer adds to raw MuJoCo (docs/benchmarks.md,
   "Speed"). The fast loop is taken only while it skips nothing: when the
   task has no substep hook but the power integration `run_substeps` does
   itself (checked every step), no entity has one and the physics steps as
