@@ -104,3 +104,22 @@ def test_sections_the_docs_site_includes_are_marked(marker):
   included = ''.join((ROOT / 'docs' / name).read_text()
                      for name in ('index.md', 'tasks.md', 'reproduction.md'))
   assert f'--8<-- "README.md:{marker}"' in included
+
+
+def test_the_controller_table_names_specs_that_resolve():
+  """Every kind of spec has a row, and every concrete spec the table names
+  resolves to a controller (placeholders, in capitals or
+  `module:attribute`, are left out)."""
+  from snake_suite.agents import controllers
+  section = _section('Controllers')
+  for kind in controllers.KINDS:
+    assert f'| `{kind}:' in section, kind
+  concrete = [spec for spec in re.findall(r'`([\w.]+:[\w.:]+)`', section)
+              if not re.search(r'[A-Z]{2}', spec)
+              and spec != 'module:attribute']
+  steering = 'snake_suite.agents.steering'
+  concrete += [f'{steering}{name}' for name in
+               re.findall(r'`(:\w+)`', section)]
+  assert len(concrete) >= 9, concrete
+  for spec in concrete:
+    assert controllers.resolve(spec).make() is not None, spec
