@@ -117,7 +117,6 @@ def _paper_claims(args: argparse.Namespace) -> int:
   import pathlib
 
   from snake_suite.agents import controllers
-  from snake_suite.protocol import evaluation as evaluation_
   from snake_suite.reporting import paper_claims, replicated
   from snake_suite.utils import fileio, versions
   changed = [f"--{name.replace('_', '-')}" for name, default
@@ -134,7 +133,7 @@ def _paper_claims(args: argparse.Namespace) -> int:
       inputs['policy'], inputs['envelope'],
       controllers.resolve(inputs['spec']).make())
   out = pathlib.Path(args.out)
-  evaluation_.write_table(table, out / 'paper_claims.csv')
+  evaluation.write_table(table, out / 'paper_claims.csv')
   fileio.write_text(out / 'paper_claims.json', json.dumps(
       {'numbers': numbers, 'versions': versions.environment()}, indent=2,
       default=float) + '\n')

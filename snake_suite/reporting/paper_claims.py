@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.protocol import evaluation, intervals, replicates, tables
-from snake_suite.reporting import claims as single
+from snake_suite.reporting import claims
 
 __all__ = ['bo_against_grid', 'gait_type_difference', 'head_joint',
            'linear_growth', 'measure']
@@ -102,9 +102,9 @@ def gait_type_difference(policy, report: replicates.Replicates
                          ) -> tuple[dict, intervals.Interval]:
   """PPO's joints-at-rest fraction at 0.05 and 0.25 m/s on each replicate,
   and the interval of their paired difference."""
-  low, high = single.GAIT_TYPE_VELOCITIES
+  low, high = claims.GAIT_TYPE_VELOCITIES
   kwargs = report.task_kwargs()
-  still = {v: np.array([single.gait_type(
+  still = {v: np.array([claims.gait_type(
       policy, v, GAIT_TYPE_STEPS, GAIT_TYPE_SKIP, seed, kwargs)[
           'standstill_fraction'] for seed in report.seeds])
            for v in (low, high)}
@@ -150,7 +150,7 @@ def bo_against_grid(report: replicates.Replicates,
                 'bo_over_grid': ratio.estimate,
                 'bo_over_grid_ci_low': ratio.low,
                 'bo_over_grid_ci_high': ratio.high,
-                **_verdict_counts(ratio, single.BO_TOLERANCE, above=False)})
+                **_verdict_counts(ratio, claims.BO_TOLERANCE, above=False)})
   return pd.DataFrame(out)
 
 
@@ -175,7 +175,7 @@ def measure(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
   fits = {'envelope': linear_growth(envelope_rows, _GAIT_KEYS),
           'PPO': linear_growth(policy_rows, ('target_velocity_mps',))}
   numbers['linear_r2'] = {k: vars(v) for k, v in fits.items()}
-  counts = [_verdict_counts(f, single.LINEAR_R2) for f in fits.values()]
+  counts = [_verdict_counts(f, claims.LINEAR_R2) for f in fits.values()]
   both = ('holds' if all(c['holds'] for c in counts) else 'fails'
           if any(c['fails'] for c in counts) else 'undecided')
   rows.append({'claim': 'power grows linearly with velocity',
@@ -191,11 +191,11 @@ def measure(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
     rows.append({
         'claim': 'BO matches or beats the grid',
         'paper': 'most bands, two outliers (Fig. 2)',
-        'ours': (f'BO ≤ {single.BO_TOLERANCE:g}× the grid\'s APPV (CI) in '
+        'ours': (f'BO ≤ {claims.BO_TOLERANCE:g}× the grid\'s APPV (CI) in '
                  f'{held} of {len(bands)} bands, above in {failed}'),
-        'holds': int(held >= single.BO_BANDS_NEEDED),
-        'fails': int(len(bands) - failed < single.BO_BANDS_NEEDED),
-        'undecided': int(held < single.BO_BANDS_NEEDED <=
+        'holds': int(held >= claims.BO_BANDS_NEEDED),
+        'fails': int(len(bands) - failed < claims.BO_BANDS_NEEDED),
+        'undecided': int(held < claims.BO_BANDS_NEEDED <=
                          len(bands) - failed)})
     means, difference = gait_type_difference(policy, report)
     numbers['standstill_fraction'] = means
