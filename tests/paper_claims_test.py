@@ -95,3 +95,19 @@ def test_gait_type_difference_is_paired_over_the_replicates():
   assert set(means) == {'0.05', '0.25'}
   assert difference.n == 2
   assert -1.0 <= difference.estimate <= 1.0
+
+
+def test_the_shipped_table_reproduces_from_the_shipped_rows():
+  """The two claims computed from shipped rows come out as shipped (the
+  other two were simulated by `snake-suite replicates --paper-claims`)."""
+  from snake_suite.protocol import tables
+  shipped = pd.read_csv(tables.shipped('replicated_paper_claims.csv'))
+  inputs = paper_claims.shipped_inputs()
+  fresh, _ = paper_claims.measure(inputs['policy'], inputs['envelope'],
+                                  simulate=False)
+  merged = fresh.merge(shipped, on='claim',
+                       suffixes=('', '_shipped'))
+  assert len(merged) == len(fresh) == 2
+  for column in ('ours', 'holds', 'fails', 'undecided'):
+    assert list(merged[column]) == list(merged[f'{column}_shipped'])
+  assert len(shipped) == 4
