@@ -185,15 +185,17 @@ def test_an_extra_substep_hook_runs_every_substep():
   assert len(calls) == 3 * N_SUBSTEPS
 
 
-def test_empty_substep_hooks_keep_the_fast_loop():
+def test_any_substep_hook_of_an_entity_takes_composers_loop():
+  # Declared by identity, not guessed from bytecode: even an empty hook set
+  # on an entity runs (composer's loop, the same numbers).
   env = _load()
 
   def nothing(physics, random_state):
-    """Does nothing: composer skips it too."""
+    """Does nothing."""
 
   env.task.snake.after_substep = nothing
   env.reset()
-  assert env.uses_fast_loop
+  assert not env.uses_fast_loop
 
 
 def _diverge(env):

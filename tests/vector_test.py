@@ -105,17 +105,20 @@ class _TrackVelocityWithHook(snake.TrackVelocity):
     self.seen = True
 
 
-def test_batched_falls_back_where_it_does_not_apply():
-  """A subclass hook or a noisy observable takes the split path."""
+def test_auto_routes_what_the_core_does_not_step_to_split():
+  """A subclass that does not declare STEPS_ON_CORE, or a noisy
+  observable: mode 'auto' takes 'split', mode 'batched' is refused."""
   hooked = [snake.make_environment(_TrackVelocityWithHook, random=i,
                                    task_kwargs=KWARGS) for i in range(2)]
   noisy = [suite.load('snake', 'track_velocity',
                       task_kwargs={**KWARGS, 'random': i}) for i in range(2)]
   noisy[1].task.snake.observables.joints_pos.corruptor = lambda x, **_: x
   for envs in (hooked, noisy):
+    with pytest.raises(ValueError, match='core cannot step copy'):
+      vector.VectorEnv(envs, nthread=2, mode='batched')
     venv = vector.VectorEnv(envs, nthread=2)
     venv.reset()
-    assert not venv.batched
+    assert not venv.batched and venv.mode == 'split'
     venv.step(np.zeros((2, 8)))
     venv.close()
   assert hooked[0].task.seen

@@ -415,7 +415,9 @@ class EnvGroup:
 
   def get_state(self) -> dict[str, Any]:
     return {'episode_counts': self._episode_counts.copy(),
-            'envs': [env_state(env) for env in self._envs]}
+            # The vector env's view: the tasks brought up to date with the
+            # core's last step (`VectorEnv.envs`).
+            'envs': [env_state(env) for env in self._venv.envs]}
 
   def set_state(self, state: dict[str, Any]) -> None:
     if len(state['envs']) != len(self._envs):

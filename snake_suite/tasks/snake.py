@@ -395,7 +395,16 @@ class TrackVelocity(composer.Task):
   position servos (the code's convention), for the `light` preset a joint
   target of +-90 deg (the paper's text), for torque motors the force.
   Values outside the range are clipped; NaN or inf raise ValueError.
+
+  `STEPS_ON_CORE` declares that `snake_suite.core` steps this class exactly
+  as its hooks do (the vector env's batched mode, the gait engine). A
+  subclass inherits the attribute but not the declaration: the core reads
+  it from the class's own body, so a subclass that changes a step (a
+  reward, an observation, a hook) is stepped by its own hooks until it
+  declares it too.
   """
+
+  STEPS_ON_CORE = True
 
   def __init__(self,
                snake: robot.Snake | None = None,
@@ -839,11 +848,17 @@ class TrackVelocity(composer.Task):
     if self._damaged_joints:
       model.jnt_range[nominal.joints] = nominal.jnt_range
       model.actuator_forcerange[nominal.actuators] = nominal.forcerange
-      self._apply_damage(physics, 0)
+      self.apply_damage(physics, 0)
     self._episode_parameters = parameters
 
-  def _apply_damage(self, physics, step: int) -> None:
-    """Sets in the damage that starts at control step `step`."""
+  @property
+  def damage_steps(self) -> frozenset[int]:
+    """The control steps > 0 at which some damage sets in."""
+    return self._damage_steps
+
+  def apply_damage(self, physics, step: int) -> None:
+    """Sets in the damage that starts at control step `step` (before its
+    physics runs: `before_step` and the core call it)."""
     nominal = self._nominal_of(physics)
     model, data = physics.model, physics.data
     for damage in self._damaged_joints:
@@ -941,7 +956,7 @@ class TrackVelocity(composer.Task):
     self._step_start_time = data.time
     self._substeps_done = 0
     if self._damage_steps and self._step in self._damage_steps:
-      self._apply_damage(physics, self._step)
+      self.apply_damage(physics, self._step)
     self._snake.apply_action(
         physics, self._snake.config.action_to_ctrl(action), None)
 
@@ -996,36 +1011,29 @@ class TrackVelocity(composer.Task):
     end = self._step_start_time + n_substeps * dt
     if raised.any() or abs(data.time - end) > 0.5 * dt:
       raise control.PhysicsError(
-          f'MuJoCo reported {_warning_names(raised)} at t = '
+          f'MuJoCo reported {warning_names(raised)} at t = '
           f'{self._instability_time(data.time, n_substeps, dt):.4f} s')
 
   def _instability_time(self, time: float, integrations: int,
                         dt: float) -> float:
-    """The simulated time at which MuJoCo flagged an unstable state, s.
+    """`instability_time` of this step (it started at `_step_start_time`)."""
+    return instability_time(self._step_start_time, time, integrations, dt)
 
-    MuJoCo's checks (mj_checkPos, mj_checkVel in mj_step1; mj_checkAcc in
-    mj_step2) run before the call integrates; on a bad value they log that
-    time and reset the state (mj_resetData: time 0); the call then
-    completes, integrating from the reset state. So `physics.data.time`
-    after the step counts only the integrations after the reset, and the
-    flagged time is the step's start plus the integrations before it.
+  def record_step(self, step_count: int, velocity: float,
+                  head_progress: float, authors_velocity: float,
+                  joint_power: np.ndarray, target_point: np.ndarray) -> None:
+    """Takes the figures of a step that `snake_suite.core` ran for this
+    task's environment, so that the properties (`step_count`,
+    `last_velocity`, `last_power`, ...) read as after the task's own step.
 
-    Args:
-      time: `data.time` after the step (or the failing substep).
-      integrations: Integrations the calls of the step would have made
-        (mj_step2 and mj_step each integrate once, mj_step1 not): n for
-        `run_substeps`, completed substeps + 1 for composer's loop, which
-        stops after the substep that failed.
-      dt: The physics timestep, s.
-
-    Returns:
-      The flagged time, or `time` if the state was not reset (MuJoCo's
-      autoreset disabled), when only "by `time`" is known.
+    The vector env calls it when its copies' tasks are read.
     """
-    start = self._step_start_time
-    if abs(time - (start + integrations * dt)) <= 0.5 * dt:
-      return time
-    return start + (integrations - round(time / dt)) * dt
+    self._step = int(step_count)
+    self._velocity = float(velocity)
+    self._head_progress = float(head_progress)
+    self._authors_velocity = float(authors_velocity)
+    self._joint_power = np.array(joint_power, np.float64)
+    self._target_point = np.array(target_point, np.float64)
 
   def after_step(self, physics, random_state):
     """Computes the step's forward progress, head progress and power.
@@ -1139,46 +1147,58 @@ def _check_speed(name: str, value) -> None:
     raise ValueError(f'{name} must be a finite speed >= 0 m/s, got {value!r}.')
 
 
-def _warning_names(raised: np.ndarray) -> str:
+def instability_time(start: float, time: float, integrations: int,
+                     dt: float) -> float:
+  """The simulated time at which MuJoCo flagged an unstable state, s.
+
+  MuJoCo's checks (mj_checkPos, mj_checkVel in mj_step1; mj_checkAcc in
+  mj_step2) run before the call integrates; on a bad value they log that
+  time and reset the state (mj_resetData: time 0); the call then
+  completes, integrating from the reset state. So `data.time` after the
+  step counts only the integrations after the reset, and the flagged time
+  is the step's start plus the integrations before it.
+
+  Args:
+    start: `data.time` when the step began.
+    time: `data.time` after the step (or the failing substep).
+    integrations: Integrations the calls of the step would have made
+      (mj_step2 and mj_step each integrate once, mj_step1 not): n for
+      `step_substeps`, completed substeps + 1 for composer's loop, which
+      stops after the substep that failed.
+    dt: The physics timestep, s.
+
+  Returns:
+    The flagged time, or `time` if the state was not reset (MuJoCo's
+    autoreset disabled), when only "by `time`" is known.
+  """
+  if abs(time - (start + integrations * dt)) <= 0.5 * dt:
+    return time
+  return start + (integrations - round(time / dt)) * dt
+
+
+def warning_names(raised: np.ndarray) -> str:
   """The names of the MuJoCo warnings flagged in `raised` (by index)."""
   names = [mujoco.mjtWarning(int(w)).name for w in np.flatnonzero(raised)]
   return ', '.join(names) or 'a reset of the state'
 
 
-def _noop_body():
-  pass
+def _is_base_hook(method, base_function) -> bool:
+  """Whether a bound hook is `base_function` itself: composer's no-op.
 
-
-def _noop_body_with_docstring():
-  """A docstring shifts the constants' indices, so the bytecode differs."""
-
-
-# Bytecode of a function whose body does nothing (composer skips such entity
-# hooks by the same test).
-_NOOP_CODES = frozenset(f.__code__.co_code for f in (
-    _noop_body, _noop_body_with_docstring))
-
-
-def _is_noop(method, base_function) -> bool:
-  """Whether a bound hook is `base_function` (a no-op) or does nothing."""
-  function = getattr(method, '__func__', method)
-  if function is base_function:
-    return True
-  code = getattr(function, '__code__', None)
-  return code is not None and code.co_code in _NOOP_CODES
+  An override counts even if its body is empty: the check is by identity,
+  declared, not by reading bytecode (such a task runs composer's own loop,
+  with the same numbers).
+  """
+  return getattr(method, '__func__', method) is base_function
 
 
 def _entities_have_substep_hooks(task) -> bool:
-  """Whether an entity of the task defines a substep hook that does anything.
-
-  An entity's hook counts unless it is composer.Entity's own no-op or an
-  empty function, the same rule composer uses to skip hooks; a hook set on
-  the instance (monkeypatched) counts like an override.
-  """
+  """Whether an entity of the task has a substep hook of its own (a class
+  override or one set on the instance)."""
   for entity in task.root_entity.iter_entities():
-    if not (_is_noop(entity.before_substep, composer.Entity.before_substep)
-            and _is_noop(entity.after_substep,
-                         composer.Entity.after_substep)):
+    if not (_is_base_hook(entity.before_substep, composer.Entity.before_substep)
+            and _is_base_hook(entity.after_substep,
+                              composer.Entity.after_substep)):
       return True
   return False
 
@@ -1186,17 +1206,17 @@ def _entities_have_substep_hooks(task) -> bool:
 def _task_substeps_run_fast(task) -> bool:
   """Whether `task.run_substeps` does all the task's substep hooks do.
 
-  True for a task whose before_substep does nothing and whose after_substep
-  is `TrackVelocity.after_substep` (the power integration `run_substeps`
-  reproduces) or does nothing. A subclass or instance overriding either
-  hook gets composer's stock loop.
+  True for a task whose before_substep is composer's no-op and whose
+  after_substep is `TrackVelocity.after_substep` (the power integration
+  `run_substeps` reproduces) or composer's no-op. A subclass or instance
+  overriding either hook gets composer's stock loop.
   """
   if not callable(getattr(task, 'run_substeps', None)):
     return False
   after = task.after_substep
-  return (_is_noop(task.before_substep, composer.Task.before_substep)
+  return (_is_base_hook(task.before_substep, composer.Task.before_substep)
           and (getattr(after, '__func__', None) is TrackVelocity.after_substep
-               or _is_noop(after, composer.Task.after_substep)))
+               or _is_base_hook(after, composer.Task.after_substep)))
 
 
 # composer.Environment's state the fast step reads and writes (dm_control
@@ -1242,6 +1262,8 @@ class SnakeEnvironment(composer.Environment):
     arguments = _COMPOSER_ARGUMENTS.bind(self, task, *args, **kwargs)
     arguments.apply_defaults()
     self._time_limit_s = float(arguments.arguments['time_limit'])
+    self._n_sub_steps_override = arguments.arguments['n_sub_steps']
+    self._extra_hook_names: set[str] = set()
     self._raise_on_physics_error = bool(
         arguments.arguments['raise_exception_on_physics_error'])
     # The time limit is applied in `_at_time_limit`, in both loops.
@@ -1263,8 +1285,20 @@ class SnakeEnvironment(composer.Environment):
     """Whether the next `step` runs the substeps in `run_substeps`."""
     return self._fast_loop_possible and _task_substeps_run_fast(self._task)
 
+  @property
+  def n_sub_steps(self) -> int | None:
+    """The n_sub_steps argument: None unless it overrides the task's."""
+    return self._n_sub_steps_override
+
+  @property
+  def extra_hook_names(self) -> frozenset[str]:
+    """The hooks given to `add_extra_hook` (`snake_suite.core` steps no
+    environment that has any)."""
+    return frozenset(self._extra_hook_names)
+
   def add_extra_hook(self, hook_name, hook_callable):
     super().add_extra_hook(hook_name, hook_callable)
+    self._extra_hook_names.add(hook_name)
     if hook_name in _SUBSTEP_HOOKS:
       self._extra_substep_hooks = True
       self._fast_loop_possible = False

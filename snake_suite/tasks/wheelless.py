@@ -90,6 +90,8 @@ class TrackVelocityWheelless(snake.TrackVelocity):
   observation, action, reward, power integration and fast substep loop.
   """
 
+  STEPS_ON_CORE = True  # the velocity task's step (`snake_suite.core`).
+
   def __init__(self, axial_friction: float = AXIAL_FRICTION,
                lateral_friction: float = LATERAL_FRICTION,
                snake: robot.Snake | None = None, arena: Floor | None = None,

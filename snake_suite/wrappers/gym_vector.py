@@ -109,8 +109,8 @@ class SnakeGymVectorEnv(gym.vector.VectorEnv):
       seed + i), a sequence of N ints >= 0, or None (a random int).
     autoreset_mode: `AutoresetMode.NEXT_STEP` (default) or `SAME_STEP`.
     nthread, on_divergence, mode, environment_kwargs: As `vector.make`'s
-      ('batched' by default, the fast mode, which falls back to 'split'
-      for tasks it does not cover with the same results).
+      ('auto' by default: the core's batched step where it steps the
+      task, 'split' otherwise, with the same results).
     render_mode: None only (render single copies with `gym_env`).
     **kwargs: More task keyword arguments (how `gymnasium.make_vec` passes
       them), over `task_kwargs`.
@@ -123,7 +123,7 @@ class SnakeGymVectorEnv(gym.vector.VectorEnv):
                task_name: str = 'track_velocity',
                task_kwargs: dict[str, Any] | None = None,
                seed: int | Sequence[int] | None = None, nthread: int = 2,
-               on_divergence: str = 'raise', mode: str = 'batched',
+               on_divergence: str = 'raise', mode: str = vector.AUTO,
                environment_kwargs: dict[str, Any] | None = None,
                autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                render_mode: str | None = None, **kwargs: Any):

@@ -15,12 +15,12 @@ The speed comes from running the physics of all copies in a
 `concurrent.futures.ThreadPoolExecutor` of `nthread` threads (MuJoCo's
 `mj_step` releases the GIL) and keeping the Python beside it short. Three
 modes, fastest first:
-  'batched' (default): `tasks.batched.BatchedStep` does the task's
-      before_step, after_step, reward and observation for all copies at
-      once from MuJoCo's arrays; only the substeps run per copy, in the
-      pool. It applies to the velocity tasks with their default
-      observation (`batched.applies_to`); for any other task it falls back
-      to 'split', with the same results.
+  'batched': the copies are `snake_suite.core.Core.over(envs)`: one
+      array-first step for all of them (action to ctrl, the velocities,
+      power, reward and observation over the copy axis), only the
+      substeps per copy, in the pool. It steps the tasks that declare
+      `STEPS_ON_CORE` with their default observation; for any other, mode
+      'batched' is refused with the reason (`core.unsupported`).
   'split': each copy's step split as `SnakeEnvironment.step` runs it: the
       task's before_step and composer's observation preparation in Python,
       copy by copy; the physics substeps (`TrackVelocity.run_substeps`) in
@@ -29,6 +29,12 @@ modes, fastest first:
       RK4; `SnakeEnvironment.uses_fast_loop`) runs its whole `env.step` in
       the pool instead.
   'step': each copy's whole `env.step` in the pool (the first version).
+The default, 'auto', is the rule between the first two, fixed when the
+vector env is built: 'batched' where `core.unsupported` accepts every copy,
+'split' otherwise (`VectorEnv.mode` says which was taken). The numbers
+are the same either way. In mode 'batched' the step's figures come from
+the core's `State.metrics`; the copies' tasks (`envs[i].task.step_count`,
+`last_velocity`, ...) are brought up to date when `envs` is read.
 `benchmarks/vector_speed.py` compares them with bare `mujoco.rollout`.
 
 Auto-reset, the Gymnasium/SB3 way: when copy i's step ends its episode, the
@@ -59,14 +65,16 @@ import dm_env
 import numpy as np
 from dm_control.rl import control
 
-from snake_suite import suite
-from snake_suite.tasks import batched, snake
+from snake_suite import core, suite
+from snake_suite.tasks import snake
 
-__all__ = ['MODES', 'INFO_PROPERTIES', 'ON_DIVERGENCE', 'VectorStep', 'VectorDivergedError',
+__all__ = ['MODES', 'AUTO', 'INFO_PROPERTIES', 'ON_DIVERGENCE', 'VectorStep', 'VectorDivergedError',
     'VectorEnv', 'make', 'flatten_observations']
 
 MODES = ('batched', 'split', 'step')
-# Task properties reported per step in `VectorStep.info`, by info key.
+AUTO = 'auto'  # 'batched' where the core steps every copy, else 'split'.
+# Task properties reported per step in `VectorStep.info`, by info key (in
+# mode 'batched', the core's `State.metrics` of the same names as the keys).
 INFO_PROPERTIES = {'target_velocity': 'target_velocity',
                    'velocity': 'last_velocity', 'power': 'last_power'}
 ON_DIVERGENCE = ('raise', 'reset')
@@ -155,7 +163,7 @@ def _seeds_of(seed, num_envs: int) -> list[int]:
 def make(domain: str, task: str, num_envs: int,
          task_kwargs: dict[str, Any] | None = None,
          seed: int | Sequence[int] = 0, nthread: int = 2,
-         on_divergence: str = 'raise', mode: str = 'batched',
+         on_divergence: str = 'raise', mode: str = AUTO,
          environment_kwargs: dict[str, Any] | None = None) -> 'VectorEnv':
   """`num_envs` copies of `suite.load(domain, task, ...)`, stepped together.
 
@@ -170,10 +178,11 @@ def make(domain: str, task: str, num_envs: int,
       steps it in the calling thread, without a pool.
     on_divergence: 'raise' (VectorDivergedError naming the copies) or
       'reset' (the copy's episode ends and it resets).
-    mode: 'batched' (the task's Python batched, the physics in threads;
-      'split' where it does not apply), 'split' (each copy's Python in
-      turn, the physics in threads) or 'step' (each copy's whole
-      `env.step` in threads).
+    mode: 'auto' (default: 'batched' where the core steps the task, else
+      'split'), 'batched' (`core.Core`: the step batched, the physics in
+      threads; ValueError for a task it does not step), 'split' (each
+      copy's Python in turn, the physics in threads) or 'step' (each
+      copy's whole `env.step` in threads).
     environment_kwargs: `composer.Environment` arguments of every copy.
 
   Raises:
@@ -186,8 +195,8 @@ def make(domain: str, task: str, num_envs: int,
   if on_divergence not in ON_DIVERGENCE:
     raise ValueError(f'on_divergence must be one of {ON_DIVERGENCE}, got '
                      f'{on_divergence!r}.')
-  if mode not in MODES:
-    raise ValueError(f'mode must be one of {MODES}, got {mode!r}.')
+  if mode not in MODES + (AUTO,):
+    raise ValueError(f'mode must be one of {MODES + (AUTO,)}, got {mode!r}.')
   task_kwargs = dict(task_kwargs or {})
   if 'random' in task_kwargs:
     raise ValueError("pass the seeds as seed=..., not task_kwargs['random'].")
@@ -216,13 +225,24 @@ class VectorEnv:
   """
 
   def __init__(self, envs: Sequence[dm_env.Environment], nthread: int = 2,
-               on_divergence: str = 'raise', mode: str = 'batched'):
+               on_divergence: str = 'raise', mode: str = AUTO):
     if not envs:
       raise ValueError('envs must hold at least one environment.')
+    if mode not in MODES + (AUTO,):
+      raise ValueError(f'mode must be one of {MODES + (AUTO,)}, got '
+                       f'{mode!r}.')
     self._envs = list(envs)
     self._n = len(self._envs)
     self._on_divergence = on_divergence
+    if mode == AUTO:
+      mode = 'batched' if all(core.unsupported(env) is None
+                              for env in self._envs) else 'split'
     self._mode = mode
+    # Mode 'batched': the core, its state, and which copies' tasks have
+    # not yet been told of the core's last step (`envs`).
+    self._core = core.Core.over(self._envs) if mode == 'batched' else None
+    self._state: core.State | None = None
+    self._unsynced = np.zeros(self._n, bool)
     spec = self._envs[0].observation_spec()
     first = [k for k in snake.OBSERVATION_KEYS if k in spec]
     self._keys = tuple(first + [k for k in spec if k not in first])
@@ -238,7 +258,6 @@ class VectorEnv:
     # Copies split as evenly as possible into one chunk per thread.
     self._chunks = [c.tolist() for c in np.array_split(
         np.arange(self._n), self._nthread) if len(c)]
-    self._batched = None  # a BatchedStep while every copy allows one.
     self._needs_reset = True
     self._closed = False
 
@@ -250,8 +269,31 @@ class VectorEnv:
 
   @property
   def envs(self) -> tuple[dm_env.Environment, ...]:
-    """The copies (read them; stepping one by hand desynchronises it)."""
+    """The copies (read them; stepping one by hand desynchronises it).
+
+    In mode 'batched' their tasks' step figures are first set from the
+    core's last step (`TrackVelocity.record_step`).
+    """
+    self._sync_tasks()
     return tuple(self._envs)
+
+  def _sync_tasks(self) -> None:
+    if self._state is None or not self._unsynced.any():
+      return
+    state = self._state
+    metrics = state.metrics
+    for i in np.flatnonzero(self._unsynced):
+      self._envs[i].task.record_step(
+          state.step[i], metrics['velocity'][i], metrics['head_progress'][i],
+          metrics['authors_velocity'][i], metrics['joint_power'][i],
+          metrics['target_point'][i])
+    self._unsynced[:] = False
+
+  @property
+  def state(self) -> core.State | None:
+    """The core's state after the last step or reset (mode 'batched';
+    None in the other modes)."""
+    return self._state
 
   @property
   def nthread(self) -> int:
@@ -259,13 +301,13 @@ class VectorEnv:
 
   @property
   def mode(self) -> str:
+    """The mode taken: 'batched', 'split' or 'step' ('auto' resolved)."""
     return self._mode
 
   @property
   def batched(self) -> bool:
-    """Whether the next step takes the batched path (mode 'batched' and
-    every copy's task allows it; otherwise 'split')."""
-    return self._batched is not None
+    """Whether the copies step on the core (mode 'batched')."""
+    return self._core is not None
 
   @property
   def closed(self) -> bool:
@@ -303,12 +345,18 @@ class VectorEnv:
     """Resets every copy; a batch of FIRST steps (reward 0, discount 1)."""
     self._check_open()
     observation = self._new_obs()
-    for i, env in enumerate(self._envs):
-      if not self._write(observation, i, env.reset().observation):
-        raise VectorDivergedError(
-            f'copy {i} returned a non-finite observation at reset.', [i])
+    if self._core is not None:
+      self._unsynced[:] = False
+      self._state = self._core.reset()
+      self._check_reset(self._state.observation, range(self._n))
+      for k in self._keys:
+        observation[k][:] = self._state.observation[k]
+    else:
+      for i, env in enumerate(self._envs):
+        if not self._write(observation, i, env.reset().observation):
+          raise VectorDivergedError(
+              f'copy {i} returned a non-finite observation at reset.', [i])
     self._needs_reset = False
-    self._update_batched()
     n = self._n
     return VectorStep(
         np.full(n, FIRST, np.int32), np.zeros(n), np.ones(n), observation,
@@ -323,18 +371,18 @@ class VectorEnv:
     """
     self._check_open()
     self._needs_reset = False
-    self._update_batched()
+    if self._core is not None:
+      self._unsynced[:] = False
+      self._state = self._core.observe()
 
-  def _update_batched(self) -> None:
-    """Takes the batched path while every copy allows it (read at resets,
-    when composer recompiles the physics)."""
-    if self._mode != 'batched' or not all(
-        batched.applies_to(env) for env in self._envs):
-      self._batched = None
-      return
-    if self._batched is None:
-      self._batched = batched.BatchedStep(self._envs)
-    self._batched.bind()
+  def _check_reset(self, observation: dict, copies) -> None:
+    """VectorDivergedError for a copy whose reset observation is not
+    finite."""
+    for i in copies:
+      if not all(np.isfinite(observation[k][i]).all() for k in self._keys):
+        self._needs_reset = True
+        raise VectorDivergedError(
+            f'copy {i} returned a non-finite observation at reset.', [i])
 
   def _check_actions(self, actions) -> np.ndarray:
     shape = (self._n,) + tuple(self._action_spec.shape)
@@ -382,10 +430,11 @@ class VectorEnv:
     errors: list[BaseException | None] = [None] * n
     step_type = np.full(n, MID, np.int32)
     diverged = np.zeros(n, bool)
-    final = self._new_obs()
-    if self._batched is not None:
-      reward, discount, last = self._batched.step(actions, self._map, final,
-                                                  errors)
+    if self._core is not None:
+      state = self._core.step(self._state, actions, self._map)
+      final = {k: state.observation[k] for k in self._keys}
+      reward, discount = state.reward.copy(), state.discount.copy()
+      errors = list(state.errors)
       finite = np.ones(n, bool)
       for k in self._keys:
         finite &= np.isfinite(final[k]).reshape(n, -1).all(axis=1)
@@ -393,8 +442,13 @@ class VectorEnv:
         if errors[i] is None and not finite[i]:
           errors[i] = ValueError('a non-finite observation')
       diverged = np.array([e is not None for e in errors])
-      step_type[last] = LAST
+      step_type[state.last | diverged] = LAST
+      self._state = state
+      self._unsynced[:] = True
+      if diverged.any() and self._on_divergence == 'raise':
+        self._unsynced[:] = False  # the copies' figures mean nothing.
     else:
+      final = self._new_obs()
       reward, discount = self._split_step(actions, errors, final, step_type,
                                           diverged)
     if diverged.any():
@@ -409,23 +463,35 @@ class VectorEnv:
       step_type[diverged] = LAST
       reward[diverged] = 0.0
       discount[diverged] = 0.0
-    info = {key: np.array([getattr(env.task, name) for env in self._envs],
-                          np.float64) for key, name in self._info.items()}
+    if self._core is not None:
+      info = {key: np.array(self._state.metrics[key], np.float64)
+              for key in self._info}
+    else:
+      info = {key: np.array([getattr(env.task, name) for env in self._envs],
+                            np.float64) for key, name in self._info.items()}
     for values in info.values():
       values[diverged] = np.nan
     # Copies that ended their episode start the next one; the others' next
     # observation is the step's.
     observation = {k: v.copy() for k, v in final.items()}
-    for i in np.flatnonzero(step_type == LAST):
-      if not self._write(observation, i, self._envs[i].reset().observation):
-        self._needs_reset = True
-        raise VectorDivergedError(
-            f'copy {i} returned a non-finite observation at reset.', [i])
+    ended = np.flatnonzero(step_type == LAST)
+    if self._core is not None and len(ended):
+      self._unsynced[ended] = False  # their reset sets their tasks.
+      self._state = self._core.reset(self._state, ended)
+      self._check_reset(self._state.observation, ended)
+      for k in self._keys:
+        observation[k][ended] = self._state.observation[k][ended]
+    elif len(ended):
+      for i in ended:
+        if not self._write(observation, i,
+                           self._envs[i].reset().observation):
+          self._needs_reset = True
+          raise VectorDivergedError(
+              f'copy {i} returned a non-finite observation at reset.', [i])
+    for i in ended:
       if diverged[i]:
         for k in self._keys:
           final[k][i] = observation[k][i]
-    if (step_type == LAST).any():
-      self._update_batched()
     return VectorStep(step_type, reward, discount, observation, final,
                       diverged, info)
 
