@@ -64,6 +64,14 @@ def test_shipped_comparison_is_the_readme_table():
   assert row.authors_v_max_mps == pytest.approx(0.1952, abs=1e-4)
 
 
+def test_shipped_band_run_is_read_in_their_reading():
+  """The shipped run maximised and is compared in the authors' reading
+  (an older run in fresh head progress would read 1 / 0.75 faster)."""
+  ours = validation._shipped(validation.OURS_FILE)
+  assert validation._velocity_column(ours) == 'authors_velocity_mps'
+  assert set(ours['objective']) == {'authors_velocity'}
+
+
 def test_initial_sets_are_their_seeded_draws():
   """bayes_opt >= 1.0: per point, one uniform draw per key, keys sorted
   (alpha_deg, lambda_deg, w_para, y_para), from RandomState(1)."""
