@@ -1,25 +1,18 @@
 """Batched evaluation of gait-equation parameter sets, closed loop, in C threads.
 
 The authors' gait steers with the head's heading error, so it cannot be fed
-to `mujoco.rollout` as an open-loop control sequence. This engine keeps one
-`MjData` per parameter set and advances the whole batch one control step at
-a time: the physics substeps run in `mj_step` calls on a pool of threads
-(MuJoCo releases the GIL), and between steps numpy computes every set's
-steering input and action at once (`gait.actions`). It mirrors
-`TrackVelocity` exactly:
-
-* the model is the environment's own compiled `MjModel` and every set starts
-  from the environment's state after `reset()` (`mjSTATE_FULLPHYSICS` plus
-  `qacc_warmstart`, then `mj_forward`);
-* each substep is `mj_step2` then `mj_step1`, dm_control's order, and
-  its power |qfrc_actuator dphi| is read after it; a step's power is the
-  substep mean (`snake.substep_mean_power`);
-* velocities, the target point and the heading error come from
-  `snake_suite.physics.kinematics`, the functions the task uses.
-
-So the two engines agree to rounding (tested: 1e-9 relative). A set whose
-simulation trips a MuJoCo instability warning stops there and is flagged
-`diverged` with NaN figures; the rest of the batch goes on.
+to `mujoco.rollout` as an open-loop control sequence. The engine runs the
+suite's one batched step, `snake_suite.core.Core`, with the gait as the
+policy: one copy per parameter set (`Core.replicas`: the environment's own
+compiled `MjModel`, every set starting from the environment's state after
+`reset()`), stepped one control step at a time, the physics substeps in
+`mj_step` calls on a pool of threads (MuJoCo releases the GIL), and between
+steps numpy computes every set's action at once (`gait.actions`) from the
+core's heading-error observation. The velocities and power are the core's
+`State.metrics`, so they are the task's: the dm_env engine agrees to
+rounding (tested: 1e-9 relative; the reset state is copied, not rebuilt).
+A set whose simulation trips a MuJoCo instability warning stops there and
+is flagged `diverged` with NaN figures; the rest of the batch goes on.
 """
 
 from __future__ import annotations
@@ -38,10 +31,9 @@ import pandas as pd
 import tqdm
 from mujoco import rollout as mj_rollout
 
+from snake_suite import core
 from snake_suite.agents import gait
-from snake_suite.physics import kinematics
 from snake_suite.protocol import evaluation, replicates
-from snake_suite.tasks import snake
 from snake_suite.utils import fileio, locks, timing
 
 __all__ = ['DEFAULT_THREADS', 'DEFAULT_CHUNK', 'CONTROLLER', 'BatchedEngine',
@@ -50,29 +42,8 @@ __all__ = ['DEFAULT_THREADS', 'DEFAULT_CHUNK', 'CONTROLLER', 'BatchedEngine',
 DEFAULT_THREADS = 2  # the cores of the reference machine.
 DEFAULT_CHUNK = 32  # parameter sets simulated side by side.
 CONTROLLER = 'gait_equation'  # `controller` column of the rows.
-_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_INSTABILITY = snake.INSTABILITY_WARNINGS
 # Grid sets the benchmark draws from, reproducibly.
 _BENCH_SEED = 0
-
-
-class _Ids:
-  """Raw MuJoCo indices of what the engine reads, from the environment."""
-
-  def __init__(self, env):
-    physics, snake = env.physics, env.task.snake
-    com = physics.bind(snake.mjcf_model.sensor.subtreecom[0])
-    self.com = slice(int(com.adr), int(com.adr) + 3)
-    # head tip, tail tip, head box centre, head camera.
-    self.sites = np.array([physics.bind(s).element_id for s in (
-        snake.head_site, snake.tail_site, snake.head_centre_site,
-        snake.camera_site)])
-    self.root = int(physics.bind(snake.root_body).element_id)
-    self.dof = np.asarray(physics.bind(snake.joints).dofadr)
-    actuators = np.asarray(physics.bind(snake.actuators).element_id)
-    if not np.array_equal(actuators, np.arange(physics.model.nu)):
-      raise ValueError('the batched engine needs the snake\'s actuators to '
-                       'be the model\'s only ones, in joint order.')
 
 
 # Options that only set the initial state: every set starts from the draw
@@ -142,13 +113,10 @@ class BatchedEngine:
                                             task_kwargs)
     self._env.reset()
     _check_engine_options(self._env.task)
-    physics = self._env.physics
-    self._model = physics.model.ptr  # the environment's compiled model.
-    self._state0 = np.empty(mujoco.mj_stateSize(self._model, _STATE_SPEC))
-    mujoco.mj_getState(self._model, physics.data.ptr, self._state0,
-                       _STATE_SPEC)
-    self._warmstart0 = physics.data.qacc_warmstart.copy()
-    self._ids = _Ids(self._env)
+    self._model = self._env.physics.model.ptr  # the env's compiled model.
+    # One core per batch size, made on first use (`_core`).
+    self._cores: dict[int, core.Core] = {}
+    self._reference = core.Core.replicas(self._env, 1)
     self._config = self._env.task.snake.config
     self._constants = evaluation.protocol_constants(self._env)
     self._n_substeps = self._env.task.physics_steps_per_control_step
@@ -160,7 +128,6 @@ class BatchedEngine:
     self._chunk_size = int(chunk_size)
     self._convention = convention
     self._target = self._env.task.target_velocity
-    self._data: list[mujoco.MjData] = []
     self._closed = False
 
   # --- Properties ------------------------------------------------------------
@@ -171,11 +138,12 @@ class BatchedEngine:
 
   @property
   def initial_state(self) -> np.ndarray:
-    return self._state0.copy()
+    """Every set's start: the environment's mjSTATE_FULLPHYSICS."""
+    return self._reference.initial_state
 
   @property
   def initial_warmstart(self) -> np.ndarray:
-    return self._warmstart0.copy()
+    return self._reference.initial_warmstart
 
   @property
   def n_substeps(self) -> int:
@@ -215,7 +183,7 @@ class BatchedEngine:
     if self._pool is not None:
       self._pool.shutdown()
       self._pool = None
-    self._data = []
+    self._cores = {}
     self._closed = True
 
   def __enter__(self):
@@ -226,16 +194,11 @@ class BatchedEngine:
 
   # --- Simulation ------------------------------------------------------------
 
-  def _fresh_data(self, batch: int) -> list[mujoco.MjData]:
-    """`batch` MjData at the environment's initial state (reused)."""
-    while len(self._data) < batch:
-      self._data.append(mujoco.MjData(self._model))
-    for data in self._data[:batch]:
-      mujoco.mj_resetData(self._model, data)
-      mujoco.mj_setState(self._model, data, self._state0, _STATE_SPEC)
-      data.qacc_warmstart[:] = self._warmstart0
-      mujoco.mj_forward(self._model, data)
-    return self._data[:batch]
+  def _core(self, batch: int) -> core.Core:
+    """The core of `batch` sets (kept for the next chunk of that size)."""
+    if batch not in self._cores:
+      self._cores[batch] = core.Core.replicas(self._env, batch)
+    return self._cores[batch]
 
   def simulate(self, params: Mapping[str, np.ndarray]):
     """Runs one batch of parameter sets; the per-step data of the protocol.
@@ -252,75 +215,36 @@ class BatchedEngine:
     if self._closed:
       raise RuntimeError('BatchedEngine.simulate called after close().')
     batch = int(np.size(params['omega']))
-    ids, model, n_sub = self._ids, self._model, self._n_substeps
-    datas = self._fresh_data(batch)
-    n_joints = len(ids.dof)
-    steps = self._steps
+    stepper = self._core(batch)
+    n_joints, steps = self._config.n_joints, self._steps
     velocity = np.full((batch, steps), np.nan)
     head_progress = np.full((batch, steps), np.nan)
     authors_velocity = np.full((batch, steps), np.nan)
     joint_power = np.full((batch, steps, n_joints), np.nan)
     alive = np.ones(batch, dtype=bool)
-    # What the next step starts from, gathered per set after each step.
-    com = np.empty((batch, 3))
-    sites = np.empty((batch, len(ids.sites), 3))
-    xmat = np.empty((batch, 9))
-    root = np.empty((batch, 2))
-    signed = np.empty((batch, n_sub, model.nv))  # tau * dq of every dof.
-    stale = np.empty((batch, 2))  # the head centre the authors read.
-    centre_site = int(ids.sites[2])
-    n_warnings = len(datas[0].warning.number) if datas else 0
-    warnings = np.empty((batch, n_warnings), dtype=np.int64)
-    com_slice, root_id, site_ids = ids.com, ids.root, ids.sites
-
-    def gather(b: int, data: mujoco.MjData) -> None:
-      com[b] = data.sensordata[com_slice]
-      sites[b] = data.site_xpos[site_ids]
-      xmat[b] = data.xmat[root_id]
-      root[b] = data.xpos[root_id, :2]
-      warnings[b] = data.warning.number
-
-    for b, data in enumerate(datas):
-      gather(b, data)
-    ctrl = np.empty((batch, n_joints))
-
-    def advance(members: range) -> None:
-      for b in members:
-        if not alive[b]:
-          continue
-        data = datas[b]
-        data.ctrl[:] = ctrl[b]  # actuators are the snake's, in joint order.
-        snake.step_substeps(model, data, signed[b], centre_site, stale[b])
-        gather(b, data)
-
     slices = [range(lo, hi) for lo, hi in _split(batch, self._nthread)]
-    # The target each step's heading error refers to: at reset, and then the
-    # one placed at the start of the previous step (as the task observes).
-    target = kinematics.target_point(root)
-    for k in range(steps):
-      error = kinematics.heading_error(
-          kinematics.yaw(xmat), sites[:, 3, :2], target)
-      target = kinematics.target_point(root)
-      start_com, start_centre = com.copy(), sites[:, 2, :2].copy()
-      unit = kinematics.heading(sites[:, 0], sites[:, 1])
-      before = warnings.copy()
-      ctrl[:] = self._config.action_to_ctrl(gait.actions(
-          params, k, error, convention=self._convention, n_joints=n_joints,
-          ctrl_range=self._config.ctrl_range))
+
+    def run(function) -> None:
       if self._pool is None:
-        advance(range(batch))
+        function(range(batch))
       else:
-        list(self._pool.map(advance, slices))
-      alive &= ~(warnings[:, _INSTABILITY] > before[:, _INSTABILITY]).any(
-          axis=1)
-      velocity[alive, k] = kinematics.progress_velocity(
-          start_com, com, unit, self._dt)[alive]
-      head_progress[alive, k] = kinematics.head_progress(
-          start_centre, sites[:, 2, :2], target, self._dt)[alive]
-      authors_velocity[alive, k] = kinematics.head_progress(
-          start_centre, stale, target, self._dt)[alive]
-      joint_power[alive, k] = snake.substep_mean_power(
-          signed[alive][:, :, ids.dof])
+        list(self._pool.map(function, slices))
+
+    state = stepper.reset()
+    for k in range(steps):
+      # The gait steers with the heading error observed after the last
+      # step (at reset, with the target placed then).
+      actions = gait.actions(
+          params, k, state.observation['heading_error'][:, 0],
+          convention=self._convention, n_joints=n_joints,
+          ctrl_range=self._config.ctrl_range)
+      state = stepper.step(state, actions, run=run, active=alive)
+      metrics = state.metrics
+      alive &= ~metrics['instability']
+      velocity[alive, k] = metrics['velocity'][alive]
+      head_progress[alive, k] = metrics['head_progress'][alive]
+      authors_velocity[alive, k] = metrics['authors_velocity'][alive]
+      joint_power[alive, k] = metrics['joint_power'][alive]
       if not alive.any():
         break
     return velocity, head_progress, joint_power, ~alive, authors_velocity

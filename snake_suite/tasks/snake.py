@@ -1093,8 +1093,8 @@ def step_substeps(model, data, signed_power: np.ndarray,
   current after the step); it runs here as step2, mj_step x (n - 1), step1,
   the same calls in the same order (mj_step is step1 + step2) with fewer
   round trips through Python and the GIL. After each substep's integration
-  signed_power[i] = qfrc_actuator * qvel over all dofs. The task and the
-  batched engine both step with this function.
+  signed_power[i] = qfrc_actuator * qvel over all dofs. The task and
+  `snake_suite.core` (the vector env, the gait engine) both step with it.
 
   With `stale_site`, `stale_xy` receives that site's (x, y) as it stands
   before the final mj_step1: the positions of the state after n - 1
