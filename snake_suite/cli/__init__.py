@@ -45,7 +45,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                            'of the grid search and BO'),
     'model-check': ('model_check', 'timestep convergence, wheel slip and '
                                    "ground contact; or the authors' check"),
-    'bench': ('bench', 'speed benchmarks: env, grid, ppo, record, vector'),
+    'bench': ('bench', 'speed benchmarks: env, grid, ppo, record, vector; '
+                       'versions (the claims under this MuJoCo)'),
 }
 
 REPORT_LINE = ('This is a bug in snake_suite; please report it with the '

@@ -6,7 +6,10 @@
 * `ppo`: PPO training throughput, in-house against Stable-Baselines3;
 * `record`: an episode with and without Rerun recording;
 * `vector`: the vectorised env (`wrappers.vector`) at 1 and 2 threads
-  against the same copies stepped one after another.
+  against the same copies stepped one after another;
+* `versions`: the headline figures and claims under the running MuJoCo
+  release (`benchmarks.version_study`), one folder per release, and the
+  table of every release run into the same folder (docs/versions.md).
 
 Each prints its ratios with the load average: absolute times on a shared
 machine are noisy, ratios measured in one run are not.
@@ -80,6 +83,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   vector.add_argument('--rounds', type=arguments.positive_int, default=3,
                       help='alternating rounds; each figure is the best')
   vector.set_defaults(bench_func=_vector)
+
+  study = benches.add_parser(
+      'versions', help="the headline figures and claims under this "
+      "interpreter's MuJoCo; the table of every release run into --out")
+  study.add_argument('--out', type=arguments.output_folder,
+                     default='runs/versions',
+                     help='result folder, shared by the releases '
+                          '(default %(default)s)')
+  study.add_argument('--targets', type=arguments.target_velocity_list,
+                     default=None,
+                     help="target velocities (default: the paper's five, "
+                          '0.05-0.25 m/s)')
+  study.add_argument('--replicates', type=arguments.positive_int,
+                     default=None,
+                     help="K, episodes per point (default: the shipped "
+                          "run's 8, on its report seeds)")
+  study.add_argument('--steps', type=arguments.episode_steps, default=None,
+                     help="episode length (default: the shipped run's)")
+  study.add_argument('--skip', type=arguments.non_negative_int,
+                     default=None,
+                     help="discarded start (default: the shipped run's)")
+  study.add_argument('--workers', type=arguments.positive_int, default=2,
+                     help='processes for the policy episodes (default 2)')
+  study.add_argument('--table-only', action='store_true',
+                     help='simulate nothing: rebuild the table from --out')
+  study.add_argument('--quiet', action='store_true', help='no progress bars')
+  study.set_defaults(bench_func=_versions)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -161,4 +191,47 @@ def _vector(args: argparse.Namespace) -> int:
   from snake_suite.benchmarks import vector_speed
   print(vector_speed.bench_vector(args.num_envs, args.steps,
                                   args.rounds).format())
+  return 0
+
+
+def _versions(args: argparse.Namespace) -> int:
+  from snake_suite.benchmarks import version_study
+  from snake_suite.protocol import evaluation, replicates
+  from snake_suite.reporting import replicated
+  from snake_suite.utils import fileio
+  out = pathlib.Path(args.out)
+  if not args.table_only:
+    summary = replicated.shipped_summary()
+    if summary is None:
+      raise FileNotFoundError('the package ships no replicated run '
+                              f'({replicated.SHIPPED_SUMMARY}).')
+    shipped = summary['replicates']
+    report = replicates.Replicates(
+        k=args.replicates or shipped['k'],
+        joint_noise_rad=shipped['joint_noise_rad'],
+        first_seed=shipped['first_seed'])
+    steps = summary['steps'] if args.steps is None else args.steps
+    skip = summary['skip'] if args.skip is None else args.skip
+    evaluation.check_protocol(steps, skip)  # bad input is not a release's
+    targets = args.targets or version_study.PAPER_TARGETS  # failure.
+    try:
+      result = version_study.run_study(targets, report, steps, skip,
+                                       args.workers,
+                                       progress=not args.quiet)
+    except Exception as error:  # the release's own failure: recorded.
+      folder = version_study.failure_record(out, error)
+      print(f'does not run under this release; recorded in {folder}')
+      raise
+    folder = version_study.write(result, out)
+    print(f'{folder}: {result.episodes["policy"]} policy and '
+          f'{result.episodes["envelope"]} envelope episodes in '
+          f'{result.timing["wall_s"]:.0f} s, load average at the end '
+          f'{result.timing["load_average_at_end"]}')
+  records = version_study.read_records(out)
+  if not records:
+    raise FileNotFoundError(f'no release results under {out} '
+                            '(mujoco-*/summary.json).')
+  text = version_study.table_markdown(records)
+  fileio.write_text(out / 'table.md', text + '\n')
+  print(text)
   return 0
