@@ -120,3 +120,19 @@ def test_table_lists_a_release_that_does_not_run(tmp_path):
   table = version_study.table_markdown(records)
   assert ('| 1.2.3 |' in table and 'does not run: `ImportError: cannot '
           'import name rollout`' in table)
+
+
+def test_a_release_that_fails_is_recorded_and_exits_2(tmp_path, capsys,
+                                                      monkeypatch):
+  def fails(*args, **kwargs):
+    raise AttributeError("'MjModel' object has no attribute 'flex_vertedge'")
+  monkeypatch.setattr(version_study, 'run_study', fails)
+  assert cli.main(['bench', 'versions', '--out', str(tmp_path), *TINY]) == 2
+  err = capsys.readouterr().err
+  assert 'does not run under this release' in err and 'flex_vertedge' in err
+  label = version_study.release_label(versions.environment())
+  summary = json.loads((tmp_path / label / 'summary.json').read_text())
+  assert summary['error'].startswith('AttributeError:')
+  assert 'Traceback' in summary['traceback']
+  assert 'does not run: `AttributeError:' in (tmp_path /
+                                             'table.md').read_text()

@@ -198,7 +198,6 @@ def _versions(args: argparse.Namespace) -> int:
   from snake_suite.benchmarks import version_study
   from snake_suite.protocol import evaluation, replicates
   from snake_suite.reporting import replicated
-  from snake_suite.utils import fileio
   out = pathlib.Path(args.out)
   if not args.table_only:
     summary = replicated.shipped_summary()
@@ -218,20 +217,33 @@ def _versions(args: argparse.Namespace) -> int:
       result = version_study.run_study(targets, report, steps, skip,
                                        args.workers,
                                        progress=not args.quiet)
-    except Exception as error:  # the release's own failure: recorded.
+    except Exception as error:  # the release's own failure: recorded,
+      # with its traceback, for the table (an expected outcome of the
+      # study, not a bug of the command).
+      from snake_suite.cli import CommandError
       folder = version_study.failure_record(out, error)
-      print(f'does not run under this release; recorded in {folder}')
-      raise
+      _write_versions_table(out)
+      raise CommandError(
+          f'the study does not run under this release: {type(error).__name__}'
+          f': {error} (recorded with its traceback in {folder}/'
+          f'{version_study.SUMMARY})') from error
     folder = version_study.write(result, out)
     print(f'{folder}: {result.episodes["policy"]} policy and '
           f'{result.episodes["envelope"]} envelope episodes in '
           f'{result.timing["wall_s"]:.0f} s, load average at the end '
           f'{result.timing["load_average_at_end"]}')
+  print(_write_versions_table(out))
+  return 0
+
+
+def _write_versions_table(out: pathlib.Path) -> str:
+  """OUT/table.md from every release under OUT; returns its text."""
+  from snake_suite.benchmarks import version_study
+  from snake_suite.utils import fileio
   records = version_study.read_records(out)
   if not records:
     raise FileNotFoundError(f'no release results under {out} '
                             '(mujoco-*/summary.json).')
   text = version_study.table_markdown(records)
   fileio.write_text(out / 'table.md', text + '\n')
-  print(text)
-  return 0
+  return text
