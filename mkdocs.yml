@@ -26,6 +26,7 @@ nav:
       - Validation against the authors' logs: validation.md
       - The evaluation protocol: protocol.md
       - Reproduction: reproduction.md
+      - MuJoCo releases: versions.md
       - Benchmarks: benchmarks.md
   - Engineering:
       - Architecture: architecture.md

@@ -34,7 +34,7 @@ def test_tiny_run_writes_its_release_folder_and_the_table(tmp_path, capsys):
   table = (tmp_path / 'table.md').read_text()
   assert table.startswith('| mujoco | dm-control |')
   assert f"| {versions.environment()['mujoco']} |" in table
-  assert 'not checked (other protocol)' in table
+  assert 'not checked (another protocol' in table
   assert '| 0.15 m/s |' in table
   assert table in capsys.readouterr().out
 
@@ -87,8 +87,7 @@ def test_check_tells_bit_exact_within_and_outside_the_interval():
   summary = replicated.shipped_summary()
   rows = _shipped_rows()
   assert len(rows) == len(version_study.PAPER_TARGETS)
-  check, identical = version_study._check(rows, summary, True,
-                                          versions.SAME)
+  check, identical = version_study._check(rows, summary, True)
   assert set(check['status']) == {version_study.EXACT}
   assert all(identical.values())
 
@@ -96,8 +95,7 @@ def test_check_tells_bit_exact_within_and_outside_the_interval():
   inside = (moved.loc[0, 'power_ci_low'] + moved.loc[0, 'power']) / 2
   moved.loc[0, 'power'] = inside
   moved.loc[1, 'velocity'] = moved.loc[1, 'velocity_ci_high'] + 0.01
-  check, identical = version_study._check(moved, summary, True,
-                                          versions.DIFFERENT)
+  check, identical = version_study._check(moved, summary, True)
   status = check.set_index(['target_velocity_mps', 'figure'])['status']
   first, second = rows['target_velocity_mps'][:2]
   assert status[(first, 'power')] == version_study.WITHIN_CI
@@ -106,8 +104,7 @@ def test_check_tells_bit_exact_within_and_outside_the_interval():
   assert not identical[first] and not identical[second]
   assert all(identical[t] for t in rows['target_velocity_mps'][2:])
 
-  check, identical = version_study._check(rows, summary, False,
-                                          versions.SAME)
+  check, identical = version_study._check(rows, summary, False)
   assert set(check['status']) == {version_study.NOT_CHECKED}
   assert set(identical.values()) == {None}
 

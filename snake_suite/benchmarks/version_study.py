@@ -7,7 +7,8 @@ computed under the lock (`requirements/lock.txt`). This study asks which of
 them a user who installs another release would still see.
 
 It re-runs, in the interpreter it is started from, the part of the shipped
-replicated run (`reporting.replicated`) that the README's headline rests on:
+replicated run (`reporting.replicated`) that the headline results rest on
+(README, "Results"):
 
 * the shipped PPO policy (the run's `shipped_policy`, `ppo:pretrained`) at
   the paper's five targets 0.05-0.25 m/s, K replicates each on the run's
@@ -166,8 +167,7 @@ def run_study(targets: Sequence[float] = PAPER_TARGETS,
 
   environment = versions.environment()
   same_protocol = protocol == _shipped_protocol(summary)
-  verdict, _ = versions.compare(summary.get('versions'), environment)
-  check, identical = _check(comparison, summary, same_protocol, verdict)
+  check, identical = _check(comparison, summary, same_protocol)
   return StudyResult(
       environment=environment, protocol={**protocol,
                                          'targets': list(targets)},
@@ -178,8 +178,8 @@ def run_study(targets: Sequence[float] = PAPER_TARGETS,
               'load_average_at_end': list(os.getloadavg())})
 
 
-def _check(comparison: pd.DataFrame, summary: dict, same_protocol: bool,
-           verdict: str) -> tuple[pd.DataFrame, dict]:
+def _check(comparison: pd.DataFrame, summary: dict, same_protocol: bool
+           ) -> tuple[pd.DataFrame, dict]:
   """Each fresh figure against the shipped comparison row of its target."""
   from snake_suite.protocol import tables
   shipped = tables.read_shipped_table(
@@ -204,9 +204,7 @@ def _check(comparison: pd.DataFrame, summary: dict, same_protocol: bool,
       rows.append({'target_velocity_mps': target, 'figure': figure,
                    'shipped': shipped_value, 'fresh': value,
                    'status': status})
-  table = pd.DataFrame(rows)
-  table.attrs['versions'] = verdict
-  return table, identical
+  return pd.DataFrame(rows), identical
 
 
 def _same(a, b) -> bool:
@@ -305,17 +303,20 @@ def _claim(record: dict, prefix: str) -> dict:
 
 
 def _reproduction(record: dict, shipped_versions: dict | None) -> str:
-  identical = record['rows_identical']
-  if any(v is None for v in identical.values()):
-    return 'not checked (other protocol)'
+  """'5 of 5 rows bit-exact; figures: ...' against the shipped rows."""
+  checked = [v for v in record['rows_identical'].values() if v is not None]
+  if not checked:
+    return 'not checked (another protocol, or targets the shipped run lacks)'
   verdict, _ = versions.compare(shipped_versions, record['environment'])
   counts = record['check_counts']
-  n = sum(counts.values())
-  rows = sum(bool(v) for v in identical.values())
-  text = (f'{rows} of {len(identical)} rows bit-exact; figures: '
+  n = sum(counts.values()) - counts.get(NOT_CHECKED, 0)
+  text = (f'{sum(checked)} of {len(checked)} rows bit-exact; figures: '
           f'{counts.get(EXACT, 0)} bit-exact, '
           f'{counts.get(WITHIN_CI, 0)} within CI, '
           f'{counts.get(OUTSIDE_CI, 0)} outside CI, of {n}')
+  unchecked = len(record['rows_identical']) - len(checked)
+  if unchecked:
+    text += f'; {unchecked} targets not checked'
   return f'{text} (shipped versions: {verdict})'
 
 
