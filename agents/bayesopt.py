@@ -56,14 +56,18 @@ from __future__ import annotations
 
 import json
 import os
+import sqlite3
 import time
 import warnings
 from typing import Mapping, Sequence
 
 import mujoco
 import numpy as np
+import optuna
 import pandas as pd
+import sqlalchemy.exc
 import tqdm
+from scipy.stats import qmc
 
 from snake_suite.agents import gait, gait_engine, search
 from snake_suite.protocol import evaluation, replicates
@@ -119,9 +123,6 @@ def study_attributes(band: int, bounds: Mapping, objective: str,
 def label_study(study, attributes: Mapping) -> None:
   """Writes `attributes` and the metric name into an Optuna study (read
   only by people and dashboards: the sampler ignores them)."""
-  import warnings
-
-  import optuna
   for key, value in attributes.items():
     study.set_user_attr(key, value)
   with warnings.catch_warnings():
@@ -169,7 +170,6 @@ def band_bounds(band: int, convention: str
 def startup_points(n: int, seed: int, bounds: Mapping[str, tuple[float, float]]
                    ) -> list[dict[str, float]]:
   """A seeded Latin hypercube over the optimised parameters' bounds."""
-  from scipy.stats import qmc
   unit = qmc.LatinHypercube(d=len(OPTIMISED), seed=seed).random(n)
   lo = np.array([bounds[k][0] for k in OPTIMISED])
   hi = np.array([bounds[k][1] for k in OPTIMISED])
@@ -178,7 +178,6 @@ def startup_points(n: int, seed: int, bounds: Mapping[str, tuple[float, float]]
 
 
 def _distributions(bounds):
-  import optuna
   return {k: optuna.distributions.FloatDistribution(*bounds[k])
           for k in OPTIMISED}
 
@@ -213,7 +212,6 @@ class _Study:
 
   def __init__(self, storage, band: int, seed: int, n_startup: int,
                n_total: int, bounds, objective: str):
-    import optuna
     self._optuna = optuna
     self.index = self.band = band
     self._seed, self._n_startup, self._n_total = seed, n_startup, n_total
@@ -446,11 +444,9 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
   objective, seed = settings['objective'], settings['seed']
   steps, skip = settings['steps'], settings['skip']
   task_kwargs = settings['task_kwargs']
-  import optuna
   optuna.logging.set_verbosity(optuna.logging.WARNING)
   database = os.path.abspath(os.path.join(out_dir, DATABASE))
   n_total = n_startup + n_guided
-  import sqlalchemy.exc
   storage_errors = (sqlalchemy.exc.SQLAlchemyError,
                     optuna.exceptions.OptunaError)
   try:
@@ -564,7 +560,6 @@ _CORRUPT_CODES = ('SQLITE_CORRUPT', 'SQLITE_NOTADB')
 
 def _sqlite_error(error: BaseException):
   """The sqlite3.Error behind an SQLAlchemy or Optuna error, or None."""
-  import sqlite3
   seen = set()
   while error is not None and id(error) not in seen:
     seen.add(id(error))
@@ -607,7 +602,6 @@ def storage_error(database: str, error: BaseException) -> ValueError:
 
 def results_table(studies, objective: str) -> pd.DataFrame:
   """Every completed evaluation from the studies' databases, in order."""
-  import optuna
   rows = []
   for s in studies:
     for trial in s.trials(optuna.trial.TrialState.COMPLETE):

@@ -31,6 +31,8 @@ import inspect
 import os
 from typing import Any, Callable
 
+from snake_suite.agents import gait
+
 __all__ = ['KINDS', 'GAIT_FIELDS', 'ControllerUnavailableError',
     'UserControllerError', 'UserPolicy', 'Controller',
     'parse_gait', 'gait_controller', 'wave_controller', 'ppo_controller',
@@ -103,7 +105,6 @@ def parse_gait(text: str) -> dict[str, float]:
 def gait_controller(params: dict[str, float], convention: str | None = None,
                     **metadata: Any) -> Controller:
   """The gait equation with `params` (see `parse_gait`), checked now."""
-  from snake_suite.agents import gait
   convention = convention or gait.DEFAULT_CONVENTION
   values = tuple(params[k] for k in GAIT_FIELDS)
   gait.GaitEquation(*values, convention=convention)  # validates
@@ -146,6 +147,8 @@ def _parse_wave(rest: str) -> Controller:
 def ppo_controller(source: str) -> Controller:
   """The shipped PPO policy ('pretrained'), a shipped variant by name, or a
   checkpoint file."""
+  # Local: a `ppo:` spec is the only one that needs PPO and torch (seconds
+  # to import); `gait:` and `module:function` specs resolve without them.
   try:
     from snake_suite.agents import ppo
   except ImportError as e:

@@ -33,6 +33,7 @@ import datetime
 import itertools
 import json
 import os
+import socket
 import time
 import warnings
 from typing import Iterator, Mapping, Sequence
@@ -172,7 +173,7 @@ class RayExecutor:
       ValueError: Ray is not installed, or nothing answers at `address`
         within `CONNECT_TIMEOUT_S` (the message names it).
     """
-    try:
+    try:  # local: Ray is optional (the `ray` extra).
       import ray
     except ImportError as e:
       raise ValueError("--executor ray needs Ray: pip install "
@@ -212,7 +213,6 @@ class RayExecutor:
     if not sep or not host or not 0 < port < 65536:
       raise ValueError(f'--address {address!r} is not a Ray address: give '
                        "HOST:PORT (or ray://HOST:PORT, 'auto').")
-    import socket
     try:
       with socket.create_connection((host, port), timeout=timeout):
         pass

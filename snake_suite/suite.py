@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import importlib.resources
 import inspect
+import json
 from typing import Any
 
 import dm_env
@@ -208,8 +210,6 @@ REFERENCE_RESULTS_FILE = 'task_references.json'
 
 
 def _reference_results() -> dict[str, str]:
-  import importlib.resources
-  import json
   resource = importlib.resources.files('snake_suite').joinpath(
       'pretrained', REFERENCE_RESULTS_FILE)
   return json.loads(resource.read_text()) if resource.is_file() else {}

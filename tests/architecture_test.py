@@ -14,6 +14,8 @@ layer and those below, never above:
 
 import ast
 import pathlib
+import subprocess
+import sys
 
 import pytest
 
@@ -21,39 +23,59 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 # Source folder -> installed package (setup.py's package_dir).
 FOLDERS = {'snake_suite': 'snake_suite', 'models': 'snake_suite.models',
            'agents': 'snake_suite.agents'}
+# Every module's layer comes from its own entry or its subpackage's; the
+# package root matches only itself, so a new subpackage or top-level module
+# has no layer until it is given one here.
 LAYERS = {
     'snake_suite.utils': 0, 'snake_suite.models': 0,
     'snake_suite.physics': 1,
     'snake_suite.tasks': 2, 'snake_suite.suite': 2,
     'snake_suite.protocol': 3, 'snake_suite.wrappers': 3,
-    'snake_suite': 3,  # the package __init__: `snake_suite.evaluate`.
+    # The package root: lazy, but `snake_suite.evaluate` is the protocol's.
+    'snake_suite': 3,
     'snake_suite.agents': 4,
     'snake_suite.reporting': 5, 'snake_suite.benchmarks': 5,
     'snake_suite.cli': 6, 'snake_suite.__main__': 6,
 }
 
 
-def module_files():
+def module_files(root: pathlib.Path = ROOT):
+  """(dotted module name, path) of every source file under `root`."""
   for folder, package in FOLDERS.items():
-    for path in sorted((ROOT / folder).rglob('*.py')):
-      parts = path.relative_to(ROOT / folder).with_suffix('').parts
+    for path in sorted((root / folder).rglob('*.py')):
+      parts = path.relative_to(root / folder).with_suffix('').parts
       if parts[-1] == '__init__':
         parts = parts[:-1]
       yield '.'.join((package, *parts)), path
 
 
 def layer_of(module: str) -> int:
-  """The layer of the longest registered prefix of `module`."""
+  """The layer of `module`'s own entry or its longest registered subpackage.
+
+  Raises:
+    KeyError: Neither is in LAYERS (the root `snake_suite` is no fallback).
+  """
+  if module in LAYERS:
+    return LAYERS[module]
   parts = module.split('.')
-  for end in range(len(parts), 0, -1):
+  for end in range(len(parts) - 1, 1, -1):  # 'snake_suite.x' at the least.
     prefix = '.'.join(parts[:end])
     if prefix in LAYERS:
       return LAYERS[prefix]
-  raise KeyError(module)
+  raise KeyError(f'{module} has no layer: give it (or its subpackage) one '
+                 'in LAYERS')
 
 
-def imported_modules(path: pathlib.Path, module: str):
-  """Our modules imported anywhere in the file (functions included)."""
+def imported_modules(path: pathlib.Path, module: str,
+                     known: frozenset[str] | None = None):
+  """Our modules imported anywhere in the file (functions included).
+
+  `from P import N` counts as importing the module P.N where that is one of
+  `known` (default: every module of the repository), else as P: so
+  `from snake_suite import suite` imports `snake_suite.suite`, and only
+  `from snake_suite import evaluate` reaches the root's re-export.
+  """
+  known = KNOWN if known is None else known
   tree = ast.parse(path.read_text(), str(path))
   package = module if path.name == '__init__.py' else module.rpartition(
       '.')[0]
@@ -66,7 +88,8 @@ def imported_modules(path: pathlib.Path, module: str):
         base = '.'.join(package.split('.')[:len(package.split('.')) -
                                           node.level + 1] + ([base] if base
                                                              else []))
-      names = [f'{base}.{alias.name}' for alias in node.names] + [base]
+      names = [f'{base}.{alias.name}' if f'{base}.{alias.name}' in known
+               else base for alias in node.names]
     else:
       continue
     for name in names:
@@ -75,6 +98,7 @@ def imported_modules(path: pathlib.Path, module: str):
 
 
 MODULES = list(module_files())
+KNOWN = frozenset(m for m, _ in MODULES)
 
 
 def test_every_module_has_a_layer():
@@ -111,8 +135,71 @@ def test_the_layer_test_catches_an_upward_import(tmp_path):
   bad = tmp_path / 'bad.py'
   bad.write_text('def f():\n  from snake_suite.cli import main\n')
   names = [n for _, n in imported_modules(bad, 'snake_suite.physics.bad')]
-  assert 'snake_suite.cli.main' in names
+  assert names == ['snake_suite.cli']
   assert max(layer_of(n) for n in names) > layer_of('snake_suite.physics')
+
+
+def test_the_root_lends_no_layer(tmp_path):
+  """A new top-level module or subpackage is refused until it has a layer:
+  the root's entry is its own, not a fallback for everything below it."""
+  assert layer_of('snake_suite') == LAYERS['snake_suite']
+  (tmp_path / 'snake_suite' / 'newpackage').mkdir(parents=True)
+  (tmp_path / 'snake_suite' / 'newmodule.py').write_text('')
+  (tmp_path / 'snake_suite' / 'newpackage' / '__init__.py').write_text('')
+  found = [m for m, _ in module_files(tmp_path)]
+  assert found == ['snake_suite.newmodule', 'snake_suite.newpackage']
+  for module in found:
+    with pytest.raises(KeyError, match='has no layer'):
+      layer_of(module)
+
+
+def test_only_the_root_re_export_counts_as_importing_the_root(tmp_path):
+  user = tmp_path / 'user.py'
+  user.write_text('from snake_suite import evaluate, suite\n'
+                  'import snake_suite.utils.fileio\n')
+  names = [n for _, n in imported_modules(user, 'snake_suite.tasks.user')]
+  assert names == ['snake_suite', 'snake_suite.suite',
+                   'snake_suite.utils.fileio']
+
+
+def _modules_after(code: str) -> set[str]:
+  """sys.modules of a fresh interpreter after running `code`."""
+  result = subprocess.run(
+      [sys.executable, '-c',
+       code + '\nimport sys\nprint(" ".join(sorted(sys.modules)))'],
+      capture_output=True, text=True, check=True, timeout=120)
+  return set(result.stdout.splitlines()[-1].split())
+
+
+def _of(modules: set[str], package: str) -> list[str]:
+  return sorted(m for m in modules if m.split('.')[0] == package)
+
+
+def test_importing_utils_loads_no_dm_control():
+  """The package root is lazy: `snake_suite.evaluate` is imported on use."""
+  modules = _modules_after('import snake_suite.utils')
+  assert 'snake_suite.utils' in modules
+  for heavy in ('dm_control', 'mujoco', 'pandas'):
+    assert not _of(modules, heavy), heavy
+  assert not [m for m in modules if m.startswith('snake_suite.protocol')]
+  modules = _modules_after('import snake_suite\nsnake_suite.evaluate')
+  assert 'snake_suite.protocol.evaluation' in modules
+  assert _of(modules, 'dm_control')  # the check above can fail.
+
+
+def test_the_help_loads_no_mujoco():
+  """`python -m snake_suite --help` lists the commands from a table."""
+  result = subprocess.run(
+      [sys.executable, '-X', 'importtime', '-m', 'snake_suite', '--help'],
+      capture_output=True, text=True, timeout=120)
+  assert result.returncode == 0, result.stderr[-2000:]
+  assert 'grid-search' in result.stdout  # the command list was printed.
+  imported = {line.rpartition('|')[2].strip()
+              for line in result.stderr.splitlines()
+              if line.startswith('import time:')}
+  assert {'snake_suite.cli', 'argparse'} <= imported
+  for heavy in ('mujoco', 'dm_control', 'numpy'):
+    assert not _of(imported, heavy), heavy
 
 
 PUBLIC = ('snake_suite', 'snake_suite.suite', 'snake_suite.tasks.snake',

@@ -32,6 +32,7 @@ import torch
 from torch import nn
 from torch.distributions.normal import Normal
 
+from snake_suite.protocol import tables
 from snake_suite.tasks import snake
 from snake_suite.utils import fileio
 
@@ -645,7 +646,6 @@ def export_policy(state: dict[str, Any], out_dir: str | os.PathLike,
 
 def pretrained_metadata() -> dict[str, Any]:
   """The shipped policy's json: its config, command, log summary, model."""
-  from snake_suite.protocol import tables
   return tables.read_shipped_json(PRETRAINED_CONFIG)
 
 
@@ -671,7 +671,6 @@ VARIANTS_FILE = 'ppo_variants.json'  # the shipped policies, by name.
 
 def shipped_variants() -> dict[str, dict[str, str]]:
   """The shipped PPO policies: name -> policy file, training, results."""
-  from snake_suite.protocol import tables
   try:
     return tables.read_shipped_json(VARIANTS_FILE)
   except FileNotFoundError:
@@ -684,7 +683,6 @@ def load_variant(name: str) -> PPOPolicy:
   Raises:
     ValueError: Unknown name (the message lists the shipped ones).
   """
-  from snake_suite.protocol import tables
   variants = shipped_variants()
   if name not in variants:
     raise ValueError(f'no shipped PPO variant {name!r}; shipped: '

@@ -56,7 +56,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None):
   Raises:
     ValueError: Ray is missing, or nothing answers at `address`.
   """
-  try:
+  try:  # local: Ray is optional (the `ray` extra).
     import ray
   except ImportError as e:
     raise ValueError("executor 'ray' needs Ray: pip install "

@@ -34,7 +34,7 @@ import torch
 import tqdm
 
 from snake_suite.agents import search
-from snake_suite.agents.ppo import policy, workers
+from snake_suite.agents.ppo import policy, ray_rollouts, workers
 from snake_suite.tasks import snake
 from snake_suite.utils import fileio, locks
 
@@ -285,7 +285,6 @@ class Trainer:
     args = (_env_spec(c), c.num_workers, c.envs_per_worker, c.seed,
             int(first_episode), target_schedule(c), c.env_threads)
     if c.executor == 'ray':
-      from snake_suite.agents.ppo import ray_rollouts
       return ray_rollouts.RayRolloutWorkers(
           *args, config=c, obs_dim=self.obs_dim, act_dim=self.act_dim,
           address=c.ray_address)
@@ -404,6 +403,8 @@ def _rewrite_csv(path: pathlib.Path, rows: list[dict[str, float]]) -> None:
 def plot_learning_curve(log: list[dict[str, float]],
                         path: pathlib.Path) -> None:
   """Episode return, velocity error, power and explained variance vs steps."""
+  # Local: pyplot only for this figure, imported after choosing the
+  # headless Agg backend (training needs none).
   import matplotlib
   matplotlib.use('Agg')
   import matplotlib.pyplot as plt
@@ -490,6 +491,7 @@ def tensorboard_writer(out_dir: pathlib.Path, purge_step: int | None = None):
   """
   if problem := tensorboard_problem():
     raise ImportError(problem)
+  # Local: tensorboard is optional (the `tensorboard` extra).
   from torch.utils.tensorboard import SummaryWriter
   return SummaryWriter(str(out_dir / TENSORBOARD_DIR), purge_step=purge_step)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import multiprocessing as mp
 import os
 import pathlib
 import statistics
@@ -26,8 +27,10 @@ import time
 from typing import Any
 
 import numpy as np
+import torch
 
 from snake_suite.agents import ppo
+from snake_suite.agents.ppo import ray_rollouts
 
 # (num_workers, envs_per_worker, env_threads) layouts of the worker
 # measurement; each has 16 copies, the default batch of 16 x 128 steps.
@@ -82,7 +85,6 @@ def measure_collection(layouts=LAYOUTS, rounds: int = 3,
 
 def _local_ray(num_cpus: int):
   """A local Ray instance with `num_cpus` CPUs, for the actor layouts."""
-  from snake_suite.agents.ppo import ray_rollouts
   ray, _ = ray_rollouts.init_ray(num_cpus=num_cpus)
   return ray
 
@@ -130,7 +132,6 @@ def measure_memory(config: ppo.PPOConfig, steps: int) -> dict[str, Any]:
   the run (it should not: rollouts reuse their arrays, and nothing is
   recorded).
   """
-  import multiprocessing as mp
   context = mp.get_context('spawn')
   queue = context.Queue()
   process = context.Process(target=_memory_child,
@@ -156,7 +157,8 @@ def check_sb3() -> None:
 
 def _make_sb3(config: ppo.PPOConfig, total_steps: int):
   """SB3 PPO configured like `config`: same copies, schedule, nets, losses."""
-  import torch
+  # Local: Stable-Baselines3 and gymnasium are optional (the `bench` extra;
+  # `check_sb3` says what to install).
   from stable_baselines3 import PPO
   from stable_baselines3.common import (
     monitor,

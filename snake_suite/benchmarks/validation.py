@@ -25,8 +25,10 @@ from typing import Mapping
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
-from snake_suite.protocol import tables
+from snake_suite.agents import bayesopt, gait_engine
+from snake_suite.protocol import replicates, tables
 
 AUTHORS_BANDS = (0, 3, 4, 8)
 LOGGED_POWER_DIVISOR = 3.6  # their log holds mean power / 3.6.
@@ -114,7 +116,6 @@ def run(out_dir: str, *, task_kwargs: Mapping | None = None,
   Returns:
     The comparison table, or None while the run is incomplete.
   """
-  from snake_suite.agents import bayesopt
   table = bayesopt.bayesopt(out_dir, bands=AUTHORS_BANDS,
                             objective='authors_velocity', n_startup=n_startup,
                             n_guided=n_guided, steps=steps, skip=skip,
@@ -205,10 +206,6 @@ def per_set(bands=AUTHORS_BANDS, replicate_set=None, steps: int = 1000,
     median and IQR, Spearman's rho of v against v_log, whether within the
     goals).
   """
-  from scipy import stats
-
-  from snake_suite.agents import gait_engine
-  from snake_suite.protocol import replicates
   replicate_set = replicate_set or replicates.REPORT
   logs = authors_logs()
   sets = pd.concat([initial_sets(b, order=order).assign(band=b)

@@ -14,7 +14,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import re
 import sys
+import traceback
+
+from snake_suite.utils import fileio
 
 # command -> (module under snake_suite.cli, one-line help). The order is the
 # order `--help` lists them in.
@@ -126,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
           file=sys.stderr)
     return 2
   except Exception:
-    import traceback
     traceback.print_exc()
     print(REPORT_LINE, file=sys.stderr)
     return 1
@@ -135,7 +139,6 @@ def main(argv: list[str] | None = None) -> int:
 def _describe(error: BaseException) -> str:
   """One line: the message, and the file an OSError is about."""
   if isinstance(error, OSError) and error.filename:
-    import os
     if (isinstance(error, FileExistsError) and
         os.path.lexists(error.filename) and not os.path.isdir(
             error.filename)):
@@ -151,10 +154,6 @@ def _destination(filename) -> str:
   `fileio.atomic_path` writes `DIR/NAME` through `DIR/.NAME.XXXXXXXX.tmp`;
   the user gave DIR/NAME (`--save`, `--out`), so that is the culprit.
   """
-  import os
-  import re
-
-  from snake_suite.utils import fileio
   path = os.fsdecode(filename) if isinstance(filename, (str, bytes,
                                                         os.PathLike)) else (
       str(filename))

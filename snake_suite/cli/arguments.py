@@ -12,6 +12,8 @@ import math
 import os
 from typing import Callable
 
+from snake_suite import suite
+
 
 def _number(text: str, cast: Callable[[str], float]) -> float:
   try:
@@ -190,7 +192,6 @@ def output_file(text: str) -> str:
 
 def add_task_arguments(parser: argparse.ArgumentParser) -> None:
   """--domain, --task and --task-kwargs: which environment a tool uses."""
-  from snake_suite import suite
   parser.add_argument('--domain', default=suite.DEFAULT_DOMAIN,
                       help=f'suite domain (default {suite.DEFAULT_DOMAIN})')
   parser.add_argument('--task', default=suite.DEFAULT_TASK,
@@ -204,39 +205,4 @@ def add_task_arguments(parser: argparse.ArgumentParser) -> None:
 
 def task_spec(args: argparse.Namespace):
   """The `suite.TaskSpec` the task flags name, checked against the registry."""
-  from snake_suite import suite
   return suite.TaskSpec(args.domain, args.task, dict(args.task_kwargs))
-
-
-def add_search_arguments(parser: argparse.ArgumentParser) -> None:
-  """What `grid-search` and `bayesopt` share: protocol and executor."""
-  from snake_suite.agents import gait, gait_engine, search
-  from snake_suite.protocol import evaluation
-  parser.add_argument('--out', required=True, type=output_folder,
-                      help='output folder')
-  parser.add_argument('--steps', type=episode_steps,
-                      default=evaluation.EPISODE_STEPS,
-                      help='control steps per evaluation (at most '
-                           f'{MAX_EPISODE_STEPS})')
-  parser.add_argument('--skip', type=non_negative_int,
-                      default=evaluation.SKIP_STEPS,
-                      help='leading steps left out')
-  parser.add_argument('--seed', type=int, default=0)
-  parser.add_argument('--threads', type=positive_int,
-                      default=gait_engine.DEFAULT_THREADS,
-                      help='rollout threads (local) or local Ray CPUs')
-  parser.add_argument('--executor', choices=search.EXECUTORS, default='local')
-  parser.add_argument('--address', default=None,
-                      help='address of a running Ray cluster (with '
-                           '--executor ray only; refused otherwise)')
-  parser.add_argument('--no-progress', action='store_true',
-                      help='hide the progress bar')
-  parser.add_argument('--convention', choices=gait.CONVENTIONS,
-                      default=gait.DEFAULT_CONVENTION,
-                      help="gait equation: the authors' code (default) or "
-                           'the printed equation')
-  parser.add_argument('--task-kwargs', type=task_kwargs_object, default={},
-                      metavar='JSON',
-                      help='task or snake constants of the searched robot, '
-                           'e.g. \'{"n_modules": 12}\' (the gait engine runs '
-                           'the velocity task)')

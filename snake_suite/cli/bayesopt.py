@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 
 from snake_suite.agents import bayesopt
-from snake_suite.cli import arguments
+from snake_suite.cli import arguments, search_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-  arguments.add_search_arguments(parser)
+  search_arguments.add_search_arguments(parser)
   parser.add_argument('--bands', type=arguments.int_list, default=None,
                       help='comma-separated omega bands 0-11, one study '
                            'each (default: all 12)')

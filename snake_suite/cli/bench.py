@@ -21,7 +21,10 @@ import argparse
 import os
 import pathlib
 
-from snake_suite.cli import arguments
+from snake_suite.agents import gait_engine
+from snake_suite.benchmarks import env_speed, ppo_speed, vector_speed
+from snake_suite.cli import arguments, train
+from snake_suite.utils import fileio
 
 _DEFAULT_TARGET = 0.15  # m/s, the paper's savings example.
 
@@ -62,7 +65,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help='steps of the peak-RSS training (0: skip it)')
   ppo.add_argument('--rounds', type=arguments.positive_int, default=3,
                    help='rounds of the worker measurement')
-  from snake_suite.cli import train
   train.add_config_arguments(ppo)
   ppo.set_defaults(bench_func=_ppo)
 
@@ -117,27 +119,22 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _env(args: argparse.Namespace) -> int:
-  from snake_suite.benchmarks import env_speed
   print(env_speed.format_result(env_speed.bench_env(args.steps, args.rounds)))
   return 0
 
 
 def _grid(args: argparse.Namespace) -> int:
-  from snake_suite.agents import gait_engine
   result = gait_engine.benchmark(n_sets=args.sets, steps=args.steps,
                                  repeats=args.repeats, chunk_size=args.sets)
   for key, value in result.items():
     print(f'{key:36s} {value:.3f}' if isinstance(value, float) else
           f'{key:36s} {value}')
   if args.json:
-    from snake_suite.utils import fileio
     fileio.write_json(args.json, result)
   return 0
 
 
 def _ppo(args: argparse.Namespace) -> int:
-  from snake_suite.benchmarks import ppo_speed
-  from snake_suite.cli import train
   config, _ = train.config_from_args(args)
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
@@ -160,7 +157,6 @@ def _ppo(args: argparse.Namespace) -> int:
             'load_average': os.getloadavg()}
   text = ppo_speed.markdown(collection, training, config, memory)
   text += f'\nload average (1, 5, 15 min) at the end: {os.getloadavg()}\n'
-  from snake_suite.utils import fileio
   fileio.write_json(out / 'bench_ppo.json', result)
   fileio.write_text(out / 'bench_ppo.md', text)
   print(text)
@@ -168,6 +164,7 @@ def _ppo(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
+  # Local: recording needs Rerun, which no other benchmark loads.
   from snake_suite.reporting import recording
   result = recording.benchmark(steps=args.steps, repeats=args.repeats,
                                target_velocity=args.target_velocity,
@@ -188,7 +185,6 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _vector(args: argparse.Namespace) -> int:
-  from snake_suite.benchmarks import vector_speed
   print(vector_speed.bench_vector(args.num_envs, args.steps,
                                   args.rounds).format())
   return 0

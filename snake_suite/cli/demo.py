@@ -12,6 +12,7 @@ import argparse
 import numpy as np
 
 from snake_suite import suite
+from snake_suite.agents import GaitEquation
 from snake_suite.cli import CommandError, arguments
 from snake_suite.physics import energy
 
@@ -25,7 +26,6 @@ DEMO_TARGET = 0.15  # m/s
 def run_demo(steps: int = 300, skip: int = 100,
              gait: tuple[float, float, float, float] = DEMO_GAIT) -> dict:
   """Runs the gait for `steps` control steps; averages after `skip`."""
-  from snake_suite.agents import GaitEquation
   env = suite.load('snake', 'track_velocity', task_kwargs={
       'target_velocity': DEMO_TARGET, 'episode_steps': steps, 'random': 0})
   policy = GaitEquation(*gait)

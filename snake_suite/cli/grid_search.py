@@ -6,11 +6,11 @@ import argparse
 import os
 
 from snake_suite.agents import gait, gait_engine, search
-from snake_suite.cli import arguments
+from snake_suite.cli import arguments, search_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-  arguments.add_search_arguments(parser)
+  search_arguments.add_search_arguments(parser)
   parser.add_argument('--chunk-size', type=arguments.positive_int,
                       default=gait_engine.DEFAULT_CHUNK,
                       help='parameter sets per chunk file')

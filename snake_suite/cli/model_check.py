@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import pathlib
 
-from snake_suite.benchmarks import model_check
+from snake_suite.benchmarks import model_check, validation
 from snake_suite.cli import CommandError, arguments
 from snake_suite.protocol import evaluation
+from snake_suite.utils import fileio
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,10 +32,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
   if args.against_authors:
-    import pathlib
-
-    from snake_suite.benchmarks import validation
-    from snake_suite.utils import fileio
     out = pathlib.Path(args.out)
     sets, bands = validation.per_set(out_dir=out / 'per_set')
     evaluation.write_table(sets, out / 'per_set.csv')

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import socket
+import urllib.parse
 
 import rerun as rr
 
@@ -116,7 +118,6 @@ WEB_PORT = 9090  # rerun's default web viewer port.
 def _free_port(preferred: int) -> int:
   """`preferred` if nothing listens there, else a free port the OS picks
   (rerun would pick one itself but not say which)."""
-  import socket
   with socket.socket() as probe:
     try:
       probe.bind(('', preferred))
@@ -129,7 +130,6 @@ def _free_port(preferred: int) -> int:
 def _serve(blueprint) -> 'rr.RecordingStream':
   """`--serve`: rerun's gRPC server and web viewer, as `rr.script_setup`
   starts them, with both URLs printed (rerun's own setup prints neither)."""
-  import urllib.parse
   rr.init(recording.APP_ID, default_enabled=True, strict=True)
   rec = rr.get_global_data_recording()
   grpc_url = rec.serve_grpc(default_blueprint=blueprint)

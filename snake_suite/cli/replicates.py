@@ -9,9 +9,21 @@ Resumable: rerun with the same --out.
 from __future__ import annotations
 
 import argparse
+import json
+import pathlib
 
+import pandas as pd
+
+from snake_suite.agents import controllers, robust_envelope
 from snake_suite.cli import CommandError, arguments
 from snake_suite.protocol import evaluation, replicates
+from snake_suite.reporting import (
+  paper_claims,
+  ppo_report,
+  replicated,
+  shipped_envelope,
+)
+from snake_suite.utils import fileio, versions
 
 
 def _policy(text: str) -> tuple[str, str]:
@@ -88,7 +100,6 @@ _PROTOCOL_OPTIONS = {'replicates': replicates.REPLICATES,
 
 
 def _against_shipped(args: argparse.Namespace) -> int:
-  from snake_suite.reporting import replicated, shipped_envelope
   changed = [f"--{name.replace('_', '-')}" for name, default
              in _PROTOCOL_OPTIONS.items() if getattr(args, name) != default]
   if changed or args.variant:
@@ -103,7 +114,6 @@ def _against_shipped(args: argparse.Namespace) -> int:
   summary = shipped_envelope.run(
       args.out, policies, args.tracked_scale, targets=args.targets,
       workers=args.workers, progress=not args.quiet)
-  import pandas as pd
   claims = pd.DataFrame(summary['claims'])
   for name, table in claims.groupby('policy', sort=False):
     print(f'## {name}')
@@ -113,12 +123,6 @@ def _against_shipped(args: argparse.Namespace) -> int:
 
 
 def _paper_claims(args: argparse.Namespace) -> int:
-  import json
-  import pathlib
-
-  from snake_suite.agents import controllers
-  from snake_suite.reporting import paper_claims, replicated
-  from snake_suite.utils import fileio, versions
   changed = [f"--{name.replace('_', '-')}" for name, default
              in _PROTOCOL_OPTIONS.items() if getattr(args, name) != default]
   if changed or args.policy or args.variant or args.against_shipped:
@@ -142,8 +146,6 @@ def _paper_claims(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-  from snake_suite.agents import robust_envelope
-  from snake_suite.reporting import ppo_report, replicated
   if args.paper_claims:
     return _paper_claims(args)
   if args.against_shipped:
@@ -168,7 +170,6 @@ def run(args: argparse.Namespace) -> int:
       targets=args.targets or ppo_report.TARGET_VELOCITIES, bins=args.bins,
       top=args.top, steps=args.steps, skip=args.skip, workers=args.workers,
       progress=not args.quiet)
-  import pandas as pd
   print(replicated.format_claims(pd.DataFrame(summary['claims'])))
   print(f'Report: {args.out}/report.md')
   return 0

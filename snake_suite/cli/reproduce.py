@@ -12,8 +12,10 @@ import pathlib
 
 import pandas as pd
 
+from snake_suite.benchmarks import env_speed
 from snake_suite.cli import CommandError
-from snake_suite.reporting import reproduce
+from snake_suite.reporting import replicated, reproduce, suite_tasks
+from snake_suite.utils import fileio, versions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -79,8 +81,6 @@ def run(args: argparse.Namespace) -> int:
 def _check_replicates(out: pathlib.Path, progress: bool) -> None:
   """Re-simulates the shipped replicated comparison; says per figure
   whether it reproduced (bit for bit under the lock, else within its CI)."""
-  from snake_suite.reporting import replicated
-  from snake_suite.utils import fileio, versions
   if replicated.shipped_summary() is None:
     print('\nThis installation ships no replicated run '
           f'({replicated.SHIPPED_SUMMARY}): the replicated check is skipped.')
@@ -118,8 +118,6 @@ def _check_replicates(out: pathlib.Path, progress: bool) -> None:
 
 def _reproduce_tasks(out: pathlib.Path) -> None:
   """The other tasks' reference results, appended to report.md."""
-  from snake_suite.reporting import suite_tasks
-  from snake_suite.utils import fileio
   results = suite_tasks.run_stages(out)
   comparison = suite_tasks.format_comparison(
       [suite_tasks.compare(name, table) for name, table in results.items()])
@@ -132,7 +130,6 @@ def _reproduce_tasks(out: pathlib.Path) -> None:
 
 def _estimate_text(budget: reproduce.Budget) -> str:
   """Measures throughputs briefly and extrapolates every stage."""
-  from snake_suite.benchmarks import env_speed
   env_rate = env_speed.bench_env(steps=100, rounds=1).env_steps_per_s
   # Two rollout threads run about 2x one environment's raw physics; PPO
   # collects with the environment plus policy work (docs/benchmarks.md, "Speed").

@@ -13,6 +13,8 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from snake_suite.protocol import tables
+
 __all__ = ['DEFAULT_BINS', 'VELOCITY', 'POWER', 'valid_rows',
     'velocity_bin_edges', 'lower_envelope', 'default_envelope',
     'envelope_power_at']
@@ -79,7 +81,6 @@ def lower_envelope(table: pd.DataFrame,
 def default_envelope(bins: int | Sequence[float] = DEFAULT_BINS
                      ) -> pd.DataFrame:
   """The envelope of the shipped grid and BO tables together."""
-  from snake_suite.protocol import tables
   table = pd.concat([tables.load_baseline_table('grid'),
                      tables.load_baseline_table('bayesopt')],
                     ignore_index=True)

@@ -24,6 +24,7 @@ from typing import Sequence
 import pandas as pd
 from matplotlib.figure import Figure
 
+from snake_suite.agents.bayesopt import best_per_study
 from snake_suite.protocol.envelope import (
   DEFAULT_BINS,
   POWER,
@@ -115,7 +116,6 @@ def figure4(grid: pd.DataFrame, bayesopt: pd.DataFrame | None = None,
   envelope = lower_envelope(grid, bins)
   scatter_power_velocity(ax, grid, **GRID_STYLE)
   if bayesopt is not None:
-    from snake_suite.agents.bayesopt import best_per_study
     scatter_power_velocity(ax, bayesopt, **BAYESOPT_ALL_STYLE)
   plot_envelope(ax, envelope)
   if bayesopt is not None:

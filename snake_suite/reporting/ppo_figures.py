@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from snake_suite.agents.bayesopt import best_per_study
 from snake_suite.protocol import evaluation
 from snake_suite.protocol.envelope import (
   DEFAULT_BINS,
@@ -57,7 +58,6 @@ def figure3(ppo_rows: pd.DataFrame, grid: pd.DataFrame | None = None,
       tops.append(float(shown[POWER].max()))
   if bayesopt is not None:
     # As in Figure 4: every BO evaluation faintly, each study's best large.
-    from snake_suite.agents.bayesopt import best_per_study
     figures.scatter_power_velocity(ax, bayesopt, **figures.BAYESOPT_ALL_STYLE)
     figures.scatter_power_velocity(ax, best_per_study(bayesopt),
                                    **figures.BAYESOPT_STYLE)

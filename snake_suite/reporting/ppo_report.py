@@ -25,9 +25,10 @@ from typing import Sequence
 
 import numpy as np
 import pandas as pd
+import torch
 
 from snake_suite import suite
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 from snake_suite.protocol.envelope import envelope_power_at
 from snake_suite.reporting import parallel
 
@@ -49,7 +50,6 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
   `objective_value` columns, raises ValueError naming the file rather
   than leaving the figures without a baseline.
   """
-  from snake_suite.protocol import tables
   found = []
   for name, path in (('grid', grid), ('bayesopt', bayesopt)):
     try:
@@ -64,7 +64,6 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
 def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
                   name: str, task: suite.TaskSpec) -> dict:
   """One target's row; a module-level function so that workers can run it."""
-  import torch
   torch.set_num_threads(1)  # the same arithmetic in every process.
   result = evaluation.evaluate(policy, target_velocity=float(target),
                                steps=steps, skip=skip, seed=seed,

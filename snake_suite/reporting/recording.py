@@ -37,14 +37,19 @@ import math
 import pathlib
 import shutil
 import sys
+import tempfile
 import time
 from typing import Any, Callable, Mapping, Sequence
 
 import dm_env
+import mujoco
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
 
+from snake_suite import suite
 from snake_suite.protocol import evaluation
 from snake_suite.tasks.snake import snake_reward
 from snake_suite.utils import fileio
@@ -275,7 +280,6 @@ def episode_from_states(env, qpos: np.ndarray, velocity: np.ndarray,
     target_velocity: v_t, a scalar or (T,); the task's if None.
     metadata: As for `record_episode`.
   """
-  import mujoco
   physics, snake = env.physics, env.task.snake
   model = physics.model.ptr
   data = mujoco.MjData(model)
@@ -409,7 +413,6 @@ def _growing_path(points: np.ndarray):
   MAX_PATH_POINTS + 1 points a strip: per-strip conversion by Rerun would
   cost ~30 ms for a 1000-step episode.
   """
-  import pyarrow as pa
   n = len(points)
   stride = max(1, math.ceil(n / MAX_PATH_POINTS))
   k = np.arange(n)
@@ -705,8 +708,6 @@ def read_rrd(path: str | pathlib.Path) -> RrdContents:
   Raises:
     FileNotFoundError: No such file.
   """
-  import pyarrow as pa
-  from rerun.chunk import RrdReader
   path = pathlib.Path(path)
   if not path.is_file():
     raise FileNotFoundError(f'No .rrd file at {path}.')
@@ -790,9 +791,6 @@ def benchmark(steps: int = 1000, repeats: int = 3, target_velocity: float =
     busy machine); with `per_step_log`, also 'per_step_log' (the same poses
     and a dozen series sent with one `rr.log` call per entity and step).
   """
-  import tempfile
-
-  from snake_suite import suite
   env = suite.load('snake', 'track_velocity', task_kwargs=dict(
       target_velocity=target_velocity, random=seed, episode_steps=steps))
   times = {k: [] for k in ('plain', 'capture', 'save', 'per_step_log')}

@@ -18,7 +18,7 @@ from snake_suite import suite
 from snake_suite.agents import gait
 from snake_suite.agents.controllers import Controller
 from snake_suite.protocol import evaluation, tables
-from snake_suite.reporting import recording, video
+from snake_suite.reporting import ppo_figures, recording, video
 
 DEFAULT_TARGET_VELOCITY = 0.15  # m/s, the speed of the paper's comparison.
 VIDEO_GAP_PX = 8  # black columns between side-by-side clips (even width).
@@ -45,7 +45,6 @@ def most_efficient_gait(table: str | os.PathLike, target_velocity: float,
     FileNotFoundError: No such table.
     ValueError: Missing columns, or no gait within the tolerance.
   """
-  from snake_suite.reporting import ppo_figures
   columns = gait.PARAMETER_COLUMNS
   tolerance = ppo_figures.SPEED_TOLERANCE if tolerance is None else tolerance
   rows = tables.table_or_shipped(None if str(table) == 'shipped' else table,

@@ -20,6 +20,12 @@ every velocity in the paper; `snake_suite.tasks.snake`).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import json
+import os
+import pathlib
+import shutil
+import time
 import warnings
 from typing import Mapping, Sequence
 
@@ -27,8 +33,16 @@ import numpy as np
 import pandas as pd
 
 from snake_suite import suite
-from snake_suite.protocol import evaluation, intervals, replicates
+from snake_suite.agents import controllers, gait_engine, robust_envelope
+from snake_suite.protocol import (
+  envelope,
+  evaluation,
+  intervals,
+  replicates,
+  tables,
+)
 from snake_suite.reporting import parallel, ppo_report
+from snake_suite.utils import fileio, locks, versions
 
 __all__ = ['SCALES', 'evaluate_policy', 'compare', 'tracking', 'claims',
     'HEADLINE_VELOCITY', 'TRACKING_TOLERANCE', 'seed_spread',
@@ -389,12 +403,6 @@ def run_experiment(out, policies: Mapping[str, str],
   Returns:
     The summary (also written to summary.json).
   """
-  import json
-  import pathlib
-
-  from snake_suite.agents import controllers, robust_envelope
-  from snake_suite.protocol import envelope, tables
-  from snake_suite.utils import fileio, locks, versions
   if not policies:
     raise ValueError('policies must name at least one controller.')
   out = pathlib.Path(out)
@@ -475,12 +483,6 @@ TIMINGS = 'timings.json'
 def _timed(out, stage: str):
   """Adds this invocation's wall time of `stage` (and the load) to
   OUT/timings.json: a resumed run's stages sum over its invocations."""
-  import json
-  import os
-  import pathlib
-  import time
-
-  from snake_suite.utils import fileio
   started = time.perf_counter()
   yield
   path = pathlib.Path(out) / TIMINGS
@@ -492,8 +494,6 @@ def _timed(out, stage: str):
 
 
 def _timings(out) -> dict:
-  import json
-  import pathlib
   path = pathlib.Path(out) / TIMINGS
   return json.loads(path.read_text()) if path.exists() else {}
 
@@ -533,7 +533,6 @@ def _markdown(summary, comparisons, claim_table, spreads, envelopes) -> str:
 
 
 def _has_tabulate() -> bool:
-  import importlib.util
   return importlib.util.find_spec('tabulate') is not None
 
 
@@ -562,9 +561,6 @@ def ship(run_dir, folder) -> list[str]:
   The envelope's report rows and each policy's rows go along, so that the
   intervals can be recomputed from the shipped files alone.
   """
-  import json
-  import pathlib
-  import shutil
   run_dir, folder = pathlib.Path(run_dir), pathlib.Path(folder)
   summary = json.loads((run_dir / SUMMARY).read_text())
   written = []
@@ -586,7 +582,6 @@ def ship(run_dir, folder) -> list[str]:
 
 
 def _report_rows(run_dir, reading: str) -> pd.DataFrame:
-  import pathlib
   folder = pathlib.Path(run_dir) / ENVELOPE_FOLDER / f'report_{reading}'
   files = sorted(folder.glob('replicate_seed*.csv.gz'), key=lambda p: int(
       p.name[len('replicate_seed'):].split('.')[0]))
@@ -598,9 +593,6 @@ def _report_rows(run_dir, reading: str) -> pd.DataFrame:
 
 def shipped_summary() -> dict | None:
   """The shipped replicated run's summary, None if the package lacks it."""
-  import json
-
-  from snake_suite.protocol import tables
   try:
     return json.loads(tables.shipped(SHIPPED_SUMMARY).read_text())
   except FileNotFoundError:
@@ -623,9 +615,6 @@ def check_shipped(workers: int = ppo_report.DEFAULT_WORKERS,
     (one row per checked figure: scale, target, figure, shipped, fresh,
     status; a dict with the versions' verdict and the counts).
   """
-  from snake_suite.agents import controllers, gait_engine, robust_envelope
-  from snake_suite.protocol import tables
-  from snake_suite.utils import versions
   summary = shipped_summary()
   if summary is None:
     raise FileNotFoundError('the package ships no replicated run '
@@ -674,7 +663,6 @@ def check_shipped(workers: int = ppo_report.DEFAULT_WORKERS,
 
 def _status(verdict: str, shipped: pd.Series, fresh: float,
             figure: str) -> str:
-  from snake_suite.utils import versions
   value = shipped[figure]
   if verdict == versions.SAME:
     same = (fresh == value) or (np.isnan(fresh) and np.isnan(value))

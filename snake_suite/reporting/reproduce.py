@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
+import os
 import pathlib
 import platform
 import time
@@ -37,9 +38,17 @@ import numpy as np
 import pandas as pd
 import tqdm
 
-from snake_suite.protocol import evaluation, unavailable
+from snake_suite.agents import (
+  bayesopt,
+  controllers,
+  gait,
+  gait_engine,
+  ppo,
+  search,
+)
+from snake_suite.protocol import evaluation, tables, unavailable
 from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
-from snake_suite.reporting import figures
+from snake_suite.reporting import claims, figures, ppo_figures, ppo_report
 from snake_suite.utils import fileio, locks
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
@@ -103,8 +112,6 @@ def shipped_artefacts(controller: str = 'ppo:pretrained') -> Artefacts:
     ValueError: The shipped tables or policy were made on another robot
       than the default one (their model fingerprints differ).
   """
-  from snake_suite.agents import controllers
-  from snake_suite.protocol import tables
   check_shipped_model()
   return Artefacts(
       policy=controllers.resolve(controller).make(), policy_name=controller,
@@ -119,8 +126,6 @@ def check_shipped_model() -> str:
   Raises:
     ValueError: Naming the artefact that belongs to another robot.
   """
-  from snake_suite.agents import ppo
-  from snake_suite.protocol import tables
   current = evaluation.model_fingerprint(evaluation.make_environment())
   meta = tables.baseline_metadata()
   found = {'grid table': meta['grid']['settings'].get('model_sha256'),
@@ -138,7 +143,6 @@ def check_shipped_model() -> str:
 def compute_artefacts(work: pathlib.Path, budget: Budget, seed: int = 0,
                       progress: bool = True) -> Artefacts:
   """Runs grid search, BO and PPO training into `work` (each resumable)."""
-  from snake_suite.agents import bayesopt, gait, ppo, search
   with locks.folder_lock(work):  # one --full run per work folder.
     protocol = dict(steps=budget.steps, skip=budget.skip, seed=seed)
     stages = tqdm.tqdm(total=3, desc='reproduce --full', unit='stage',
@@ -172,7 +176,6 @@ def estimate_seconds(budget: Budget, env_steps_per_s: float,
                      rollout_steps_per_s: float, ppo_steps_per_s: float
                      ) -> dict[str, float]:
   """Seconds per stage from measured throughputs, before anything runs."""
-  from snake_suite.agents import gait
   values = budget.grid_values or gait.TABLE1_VALUES
   n_grid = int(np.prod([len(v) for v in values.values()]))
   n_bo = len(budget.bo_bands or range(gait.N_OMEGA_BANDS)) * (
@@ -189,7 +192,6 @@ def estimate_seconds(budget: Budget, env_steps_per_s: float,
 # --- The report --------------------------------------------------------------
 
 def _targets(budget: Budget) -> tuple[float, ...]:
-  from snake_suite.reporting import ppo_report
   return tuple(budget.targets or ppo_report.TARGET_VELOCITIES)
 
 
@@ -203,10 +205,6 @@ def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
     change of velocity or power against the tables (0 when the tables came
     from this model and protocol).
   """
-  from snake_suite.agents import (
-    gait,
-    gait_engine,
-  )
   tables = [t for t in (grid, bayesopt) if t is not None]
   shipped = lower_envelope(pd.concat(tables, ignore_index=True))
   params = shipped[[gait.PARAMETER_COLUMNS[p] for p in gait.PARAMETERS]]
@@ -284,7 +282,7 @@ def headline(comparison: pd.DataFrame) -> dict:
 def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
                 path: pathlib.Path, seed: int = 0) -> list[str]:
   """Records PPO and the best gait at 0.05 and 0.25 m/s into one .rrd."""
-  from snake_suite.agents import controllers, gait
+  # Local: recording needs Rerun, which only this stage of reproduce uses.
   from snake_suite.reporting import recording, replay
   episodes = {}
   for v in RECORD_VELOCITIES:
@@ -324,10 +322,8 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                  seed: int = 0, record: bool = True,
                  progress: bool = True) -> dict:
   """Evaluates, draws and writes the report folder; returns the headline."""
-  from snake_suite.reporting import ppo_figures
   out.mkdir(parents=True, exist_ok=True)
   started = time.perf_counter()
-  from snake_suite.reporting import ppo_report
   ppo_rows = ppo_report.evaluate_policy(
       artefacts.policy, artefacts.policy_name, _targets(budget), seed=seed,
       steps=budget.steps, skip=budget.skip, progress=progress)
@@ -362,7 +358,6 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   _replicated_figure3(out)
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
                           seed) if record else [])
-  from snake_suite.reporting import claims
   gait_types = {v: claims.gait_type(artefacts.policy, v, budget.steps,
                                         budget.skip, seed)
                 for v in claims.GAIT_TYPE_VELOCITIES}
@@ -410,7 +405,6 @@ def variant_table(envelope: pd.DataFrame) -> pd.DataFrame:
   command is in `pretrained/ppo_variants.json`); its power is compared here
   with this report's envelope, so every row uses the same baseline.
   """
-  from snake_suite.protocol import tables
   try:
     catalogue = tables.read_shipped_json(VARIANTS_FILE)
   except FileNotFoundError:
@@ -453,14 +447,12 @@ def format_variants(variants: pd.DataFrame) -> str:
 
 
 def _cpu_count() -> int:
-  import os
   return len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') \
       else os.cpu_count() or 1
 
 
 def _markdown(summary: dict, comparison: pd.DataFrame, measured,
               variants: pd.DataFrame) -> str:
-  from snake_suite.reporting import claims
   low, high = summary['paper_saving_pct']
   return f"""# snake_suite: reproduction of Bing et al. (IJCAI 2019)
 

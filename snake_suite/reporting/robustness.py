@@ -33,9 +33,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
+import torch
 from matplotlib.figure import Figure
 
-from snake_suite.protocol import evaluation, unavailable
+from snake_suite.agents import controllers, gait
+from snake_suite.protocol import evaluation, tables, unavailable
 from snake_suite.reporting import figures, parallel, ppo_figures
 from snake_suite.utils import fileio, locks
 
@@ -113,7 +115,6 @@ def best_gait_specs(grid: pd.DataFrame, targets: Sequence[float]
   Raises:
     ValueError: No set of the table runs within 0.01 m/s of a target.
   """
-  from snake_suite.agents import gait
   specs = {}
   for target in targets:
     row = ppo_figures.most_efficient_at(grid, float(target))
@@ -132,9 +133,6 @@ def best_gait_specs(grid: pd.DataFrame, targets: Sequence[float]
 def _evaluate_one(name: str, spec: str, target: float, variant: Variant,
                   steps: int, skip: int, seed: int) -> dict:
   """One row; module level so that worker processes can run it."""
-  import torch
-
-  from snake_suite.agents import controllers
   torch.set_num_threads(1)  # the same arithmetic in every process.
   policy = controllers.resolve(spec).make()
   result = evaluation.evaluate(policy, target_velocity=target, steps=steps,
@@ -170,7 +168,6 @@ def evaluate_robustness(settings: Settings, grid: pd.DataFrame,
     ValueError: Bad settings or options (named), or a target without a
       gait set near it.
   """
-  from snake_suite.agents import controllers
   evaluation.check_protocol(settings.steps, settings.skip)
   if not isinstance(workers, int) or workers < 1:
     raise ValueError(f'workers must be an integer >= 1, got {workers!r}.')
@@ -267,7 +264,6 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
   Returns:
     The table written.
   """
-  from snake_suite.protocol import tables
   out = pathlib.Path(out)
   if grid is None:
     grid = tables.load_baseline_table('grid')

@@ -422,6 +422,8 @@ def validate(out_path: str | pathlib.Path, budget: str = 'default',
 def plot_validation(table: pd.DataFrame, out_path: str | pathlib.Path
                     ) -> None:
   """Speed against mu_t / mu_f: MuJoCo and Hu et al.'s model (atomic)."""
+  # Local: pyplot only for this figure, imported after choosing the
+  # headless Agg backend (the rest of the module needs no matplotlib).
   import matplotlib
   matplotlib.use('Agg')
   from matplotlib import pyplot as plt

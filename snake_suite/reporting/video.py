@@ -15,6 +15,7 @@ import importlib.util
 import pathlib
 from typing import Iterable, Iterator, Sequence
 
+import mujoco
 import numpy as np
 
 from snake_suite.reporting import recording
@@ -83,7 +84,6 @@ def iter_frames(env, episode: recording.Episode,
 
 
 def _frames(env, qpos, steps, width, height) -> Iterator[np.ndarray]:
-  import mujoco
   model = env.physics.model.ptr
   if (width > model.vis.global_.offwidth or
       height > model.vis.global_.offheight):
@@ -120,6 +120,7 @@ def write_video(path: str | pathlib.Path, frames: Iterable[np.ndarray],
     RenderingUnavailableError: imageio or imageio-ffmpeg is missing.
   """
   _require(video_writer_problem())
+  # Local: imageio is optional (the `video` extra), checked just above.
   import imageio.v2 as imageio
   path = pathlib.Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
@@ -157,6 +158,8 @@ def save_montage(path: str | pathlib.Path,
     rows: (label, frames (n, H, W, 3), frame times in s) per row.
     title: Figure title.
   """
+  # Local: pyplot only for this figure, imported after choosing the
+  # headless Agg backend (videos need none).
   import matplotlib
   matplotlib.use('Agg')
   import matplotlib.pyplot as plt

@@ -22,6 +22,7 @@ import os
 import subprocess
 import sys
 
+import mujoco
 import numpy as np
 
 __all__ = ['WIDTH', 'HEIGHT', 'CAMERA_DISTANCE', 'CAMERA_ELEVATION',
@@ -82,7 +83,6 @@ def require_rendering() -> None:
 
 def tracking_camera(physics, snake):
   """A free camera that follows the snake's centre of mass from above."""
-  import mujoco
   camera = mujoco.MjvCamera()
   camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
   camera.trackbodyid = int(physics.bind(snake.root_body).element_id)
@@ -118,7 +118,6 @@ class TrackingRenderer:
     Raises:
       RenderingUnavailableError: No OpenGL backend works.
     """
-    import mujoco
     physics = self._env.physics
     model = physics.model.ptr
     if self._renderer is None or model is not self._model:
