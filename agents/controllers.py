@@ -31,7 +31,7 @@ import inspect
 import os
 from typing import Any, Callable
 
-from snake_suite.agents import gait
+from snake_suite.agents import gait, wave_gait
 
 __all__ = ['KINDS', 'GAIT_FIELDS', 'ControllerUnavailableError',
     'UserControllerError', 'UserPolicy', 'Controller',
@@ -119,7 +119,6 @@ def gait_controller(params: dict[str, float], convention: str | None = None,
 def wave_controller(harmonics: int, parameters, **metadata: Any
                     ) -> Controller:
   """The shaped travelling wave (`wave_gait.WaveGait`), checked now."""
-  from snake_suite.agents import wave_gait
   vector = tuple(float(v) for v in parameters)
   wave_gait.WaveGait(vector, harmonics)  # validates
   spec = f'wave:{harmonics}:' + ','.join(repr(v) for v in vector)

@@ -40,12 +40,14 @@ import os
 import time
 from typing import Sequence
 
+import cma
 import numpy as np
 import pandas as pd
 
 from snake_suite.agents import controllers, search, wave_gait
-from snake_suite.protocol import evaluation, replicates
+from snake_suite.protocol import evaluation, replicates, tables
 from snake_suite.utils import fileio, locks
+from snake_suite.wrappers import vector
 
 __all__ = ['DIVERGED', 'PENALTY_W_PER_MPS', 'WaveSearchConfig',
            'evaluate_candidates', 'penalised', 'run']
@@ -137,7 +139,6 @@ def evaluate_candidates(vectors: np.ndarray, config: WaveSearchConfig
   Returns:
     {'velocity', 'power', 'diverged'}, each (candidates,).
   """
-  from snake_suite.wrappers import vector
   vectors = np.asarray(vectors, dtype=np.float64)
   n, k = len(vectors), config.replicates
   selection = config.selection()
@@ -173,7 +174,6 @@ def evaluate_candidates(vectors: np.ndarray, config: WaveSearchConfig
 
 def start_vector(config: WaveSearchConfig) -> np.ndarray:
   """The shipped replicated envelope's gait nearest v_t, as a wave."""
-  from snake_suite.protocol import tables
   gaits = pd.read_csv(tables.shipped('replicated_envelope_true.csv'))
   gaits = gaits[np.isfinite(gaits['velocity_mps'])]
   row = gaits.loc[(gaits['velocity_mps'] - config.target_velocity
@@ -197,7 +197,6 @@ class _Box:
 
 
 def _strategy(config: WaveSearchConfig, x0_unit: np.ndarray):
-  import cma
   return cma.CMAEvolutionStrategy(
       list(x0_unit), config.sigma0,
       {'popsize': config.population, 'bounds': [0.0, 1.0],

@@ -7,11 +7,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+from snake_suite.agents import wave_search
 from snake_suite.cli import arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-  from snake_suite.agents import wave_search
   fields = {f.name: f.default for f in
             dataclasses.fields(wave_search.WaveSearchConfig)}
   parser.add_argument('--out', required=True, type=arguments.output_folder,
@@ -54,7 +54,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-  from snake_suite.agents import wave_search
   config = wave_search.WaveSearchConfig(
       target_velocity=args.target, harmonics=args.harmonics,
       population=args.population, generations=args.generations,

@@ -18,7 +18,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from snake_suite.protocol import evaluation, replicates, tables
-from snake_suite.reporting import figures, replicated
+from snake_suite.reporting import figures, replicated, shipped_envelope
 
 __all__ = ['figure3_scales', 'shipped_figure3_scales', 'shipped_extras']
 
@@ -89,7 +89,6 @@ EXTRA_RUNS = ('authors',)
 def shipped_extras() -> dict[str, str]:
   """Name -> shipped per-replicate table of each `EXTRA_RUNS` run's first
   policy, for those the package ships."""
-  from snake_suite.reporting import shipped_envelope
   extras = {}
   for label in EXTRA_RUNS:
     summary = shipped_envelope.shipped(label)

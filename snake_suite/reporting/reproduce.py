@@ -48,7 +48,14 @@ from snake_suite.agents import (
 )
 from snake_suite.protocol import evaluation, tables, unavailable
 from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
-from snake_suite.reporting import claims, figures, ppo_figures, ppo_report
+from snake_suite.reporting import (
+  claims,
+  figures,
+  ppo_figures,
+  ppo_report,
+  replicated,
+  replicated_figures,
+)
 from snake_suite.utils import fileio, locks
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
@@ -205,8 +212,8 @@ def fresh_envelope(grid: pd.DataFrame, bayesopt: pd.DataFrame | None,
     change of velocity or power against the tables (0 when the tables came
     from this model and protocol).
   """
-  tables = [t for t in (grid, bayesopt) if t is not None]
-  shipped = lower_envelope(pd.concat(tables, ignore_index=True))
+  given = [t for t in (grid, bayesopt) if t is not None]
+  shipped = lower_envelope(pd.concat(given, ignore_index=True))
   params = shipped[[gait.PARAMETER_COLUMNS[p] for p in gait.PARAMETERS]]
   with gait_engine.BatchedEngine(steps=budget.steps, skip=budget.skip,
                              seed=seed) as engine:
@@ -229,7 +236,6 @@ def _edges(envelope: pd.DataFrame) -> np.ndarray:
 def _replicated_figure3(out: pathlib.Path) -> None:
   """Figure 3 on both scales from the shipped replicated files (drawn,
   not simulated), where the package ships them."""
-  from snake_suite.reporting import replicated, replicated_figures
   if replicated.shipped_summary() is None:
     print('figure3_replicated: this installation ships no replicated run.')
     return

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shutil
 from typing import Mapping, Sequence
 
 import pandas as pd
 
+from snake_suite.agents import controllers
 from snake_suite.protocol import evaluation, replicates, tables
 from snake_suite.reporting import ppo_report, replicated
 from snake_suite.utils import fileio, locks, versions
@@ -77,7 +79,6 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
     The summary (also OUT/summary.json): per policy its claims, the seeds'
     spread per scale, the protocol and the running versions.
   """
-  from snake_suite.agents import controllers
   if not policies:
     raise ValueError('policies must name at least one controller.')
   if tracked_scale not in replicated.SCALES:
@@ -149,7 +150,6 @@ def ship(run_dir, folder, label: str) -> list[str]:
   `replicated_{label}_*` and each policy's rows as
   `replicated_policy_{name}.csv`, so its intervals can be recomputed from
   the shipped files alone; returns the names written."""
-  import shutil
   _check_label(label)
   run_dir, folder = pathlib.Path(run_dir), pathlib.Path(folder)
   summary = json.loads((run_dir / SUMMARY).read_text())
