@@ -29,8 +29,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from snake_suite.agents import gait_engine
 from snake_suite.protocol import evaluation, intervals, replicates, tables
-from snake_suite.reporting import claims
+from snake_suite.reporting import claims, replicated
 
 __all__ = ['bo_against_grid', 'gait_type_difference', 'head_joint',
            'linear_growth', 'measure']
@@ -119,7 +120,6 @@ def bo_against_grid(report: replicates.Replicates,
   """Per band: the mean APPV of BO's best set and of the grid's best set
   in the band, re-simulated on the report replicates, with the interval of
   their ratio (`claims.bo_against_grid` chooses the sets)."""
-  from snake_suite.agents import gait_engine
   grid = tables.load_baseline_table('grid')
   bo = tables.load_baseline_table('bayesopt')
   chosen = []
@@ -223,7 +223,6 @@ def measure(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
 
 def shipped_inputs() -> dict:
   """The shipped replicated run's policy rows and true-scale envelope rows."""
-  from snake_suite.reporting import replicated
   summary = replicated.shipped_summary()
   if summary is None:
     raise FileNotFoundError('the package ships no replicated run.')
