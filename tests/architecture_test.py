@@ -5,7 +5,7 @@ layer and those below, never above:
 
   0  snake_suite.utils, snake_suite.models    files, timing; robot, arena
   1  snake_suite.physics                      energy, kinematics
-  2  snake_suite.tasks, snake_suite.suite     tasks and the registry
+  2  snake_suite.tasks, .suite, .core         tasks, the registry, the step
   3  snake_suite.protocol, .wrappers          evaluation, tables, envelope
   4  snake_suite.agents                       gaits, searches, PPO
   5  snake_suite.reporting, .benchmarks       figures, recording, report
@@ -29,7 +29,9 @@ FOLDERS = {'snake_suite': 'snake_suite', 'models': 'snake_suite.models',
 LAYERS = {
     'snake_suite.utils': 0, 'snake_suite.models': 0,
     'snake_suite.physics': 1,
-    'snake_suite.tasks': 2, 'snake_suite.suite': 2,
+    # The core steps the tasks' copies; beside them, so that either may
+    # import the other while the step moves into the core.
+    'snake_suite.tasks': 2, 'snake_suite.suite': 2, 'snake_suite.core': 2,
     'snake_suite.protocol': 3, 'snake_suite.wrappers': 3,
     # The package root: lazy, but `snake_suite.evaluate` is the protocol's.
     'snake_suite': 3,
