@@ -50,7 +50,8 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from snake_suite.protocol import evaluation, intervals, replicates
+from snake_suite.agents import controllers, gait_engine, robust_envelope
+from snake_suite.protocol import evaluation, intervals, replicates, tables
 from snake_suite.reporting import replicated
 from snake_suite.utils import fileio, versions
 
@@ -135,8 +136,6 @@ def run_study(targets: Sequence[float] = PAPER_TARGETS,
     ValueError: Bad targets, steps, skip or workers (named).
     FileNotFoundError: The package ships no replicated run.
   """
-  from snake_suite.agents import controllers, gait_engine, robust_envelope
-  from snake_suite.protocol import tables
   summary = replicated.shipped_summary()
   if summary is None:
     raise FileNotFoundError('the package ships no replicated run '
@@ -181,7 +180,6 @@ def run_study(targets: Sequence[float] = PAPER_TARGETS,
 def _check(comparison: pd.DataFrame, summary: dict, same_protocol: bool
            ) -> tuple[pd.DataFrame, dict]:
   """Each fresh figure against the shipped comparison row of its target."""
-  from snake_suite.protocol import tables
   shipped = tables.read_shipped_table(
       SHIPPED_COMPARISON, ('policy', 'scale', *FIGURES),
       kind='replicated comparison')

@@ -22,8 +22,15 @@ import os
 import pathlib
 
 from snake_suite.agents import gait_engine
-from snake_suite.benchmarks import env_speed, ppo_speed, vector_speed
-from snake_suite.cli import arguments, train
+from snake_suite.benchmarks import (
+  env_speed,
+  ppo_speed,
+  vector_speed,
+  version_study,
+)
+from snake_suite.cli import CommandError, arguments, train
+from snake_suite.protocol import evaluation, replicates
+from snake_suite.reporting import replicated
 from snake_suite.utils import fileio
 
 _DEFAULT_TARGET = 0.15  # m/s, the paper's savings example.
@@ -191,9 +198,6 @@ def _vector(args: argparse.Namespace) -> int:
 
 
 def _versions(args: argparse.Namespace) -> int:
-  from snake_suite.benchmarks import version_study
-  from snake_suite.protocol import evaluation, replicates
-  from snake_suite.reporting import replicated
   out = pathlib.Path(args.out)
   if not args.table_only:
     summary = replicated.shipped_summary()
@@ -216,7 +220,6 @@ def _versions(args: argparse.Namespace) -> int:
     except Exception as error:  # the release's own failure: recorded,
       # with its traceback, for the table (an expected outcome of the
       # study, not a bug of the command).
-      from snake_suite.cli import CommandError
       folder = version_study.failure_record(out, error)
       _write_versions_table(out)
       raise CommandError(
@@ -234,8 +237,6 @@ def _versions(args: argparse.Namespace) -> int:
 
 def _write_versions_table(out: pathlib.Path) -> str:
   """OUT/table.md from every release under OUT; returns its text."""
-  from snake_suite.benchmarks import version_study
-  from snake_suite.utils import fileio
   records = version_study.read_records(out)
   if not records:
     raise FileNotFoundError(f'no release results under {out} '
