@@ -77,6 +77,35 @@ def test_evaluate_flags_a_diverged_simulation():
                                steps=STEPS, skip=SKIP, task_kwargs=UNSTABLE)
   assert result.diverged
   assert np.isnan(result.velocity_mps) and np.isnan(result.power_w)
+  # Its trajectory stops where it diverged.
+  result, trajectory = evaluation.evaluate(
+      GaitEquation(1.0, 0.2, 60.0, 60.0), steps=STEPS, skip=SKIP,
+      task_kwargs=UNSTABLE, trajectory=True)
+  assert result.diverged and trajectory.steps < STEPS
+  assert len(trajectory.qpos) == trajectory.steps + 1
+
+
+def test_evaluate_keeps_the_episode_it_measured():
+  """The trajectory is the measured episode: the same figures, and its
+  series summarise to them; the opt-in changes nothing else."""
+  plain = evaluation.evaluate(GaitEquation(1.25, 0.1, 120.0, 100.0), 0.1,
+                              STEPS, SKIP)
+  result, trajectory = evaluation.evaluate(
+      GaitEquation(1.25, 0.1, 120.0, 100.0), 0.1, STEPS, SKIP,
+      trajectory=True)
+  assert result == plain
+  assert trajectory.steps == STEPS and trajectory.qpos.shape[0] == STEPS + 1
+  assert trajectory.body_pos.shape == (STEPS + 1, 9 * 3, 3)  # 9 modules, 18 wheels.
+  assert (trajectory.target_velocity == 0.1).all()
+  figures = evaluation.summarise(trajectory.velocity, trajectory.joint_power,
+                                 SKIP, trajectory.constants)
+  assert figures['velocity_mps'] == result.velocity_mps
+  assert figures['power_w'] == result.power_w
+  short = trajectory.prefix(5)
+  assert short.steps == 5 and len(short.qpos) == len(short.body_quat) == 6
+  np.testing.assert_array_equal(short.head_pos, trajectory.head_pos[:6])
+  np.testing.assert_array_equal(short.joint_velocity,
+                                trajectory.joint_velocity[:5])
 
 
 def test_protocol_arguments_are_checked():

@@ -27,7 +27,9 @@ Ratios are of the window means (mean P over mean v), not means of per-step
 ratios, as in the paper. Where v <= 0 they are inf.
 
 `evaluate` steps the dm_env environment with any `policy(timestep) ->
-action`; `snake_suite.agents.gait_engine` computes the same figures for many gaits at
+action` (with `trajectory=True` it also returns the episode step by step, a
+`Trajectory`, so that a recording or a gait measure reuses it instead of
+simulating it again); `snake_suite.agents.gait_engine` computes the same figures for many gaits at
 once with `mujoco.rollout`. Both hand their per-step velocities and joint
 powers to `summarise`, so the figures are defined in one place. Results are
 table rows (`result_columns(n_joints)`, units in the names; `RESULT_COLUMNS`
@@ -60,7 +62,8 @@ __all__ = ['EPISODE_STEPS', 'SKIP_STEPS', 'profile_columns', 'table_joints',
     'metric_columns', 'result_columns', 'N_JOINTS', 'PROFILE_COLUMNS',
     'METRIC_COLUMNS', 'RESULT_COLUMNS', 'ProtocolConstants',
     'protocol_constants', 'check_protocol', 'make_environment',
-    'model_fingerprint', 'summarise', 'EvalResult', 'evaluate',
+    'model_fingerprint', 'summarise', 'EvalResult', 'Trajectory',
+    'TrajectoryCapture', 'evaluate',
     'record_actions', 'results_table', 'write_table', 'read_table',
     'RESULTS_REQUIRED', 'check_results_table', 'LATER_COLUMNS',
     'READING_COLUMNS', 'reading_column']
@@ -316,6 +319,113 @@ class EvalResult:
     return row
 
 
+# Trajectory fields with a row per state (after reset, then each step); the
+# others have a row per step.
+_POSE_FIELDS = ('qpos', 'body_pos', 'body_quat', 'head_pos')
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+  """One simulated episode, step by step: what its recording
+  (`reporting.recording`) and its gait measures (`reporting.claims`) read,
+  so that an evaluated episode need not be simulated again for them.
+
+  T is the number of steps simulated (fewer than asked where it diverged).
+  Poses have T + 1 rows (row 0 the state after reset, row k after step k);
+  series T rows (row k - 1 for step k). Bodies are the snake's modules
+  (head first), then its wheels, the order of `Snake.modules` and
+  `Snake.wheels`.
+  """
+
+  qpos: np.ndarray  # (T + 1, nq)
+  body_pos: np.ndarray  # (T + 1, B, 3) world positions.
+  body_quat: np.ndarray  # (T + 1, B, 4) world orientations, w x y z.
+  head_pos: np.ndarray  # (T + 1, 3) the head tip (its site).
+  joint_angle: np.ndarray  # (T, J) observed phi_j after the step.
+  joint_velocity: np.ndarray  # (T, J) observed dphi_j after the step.
+  joint_torque: np.ndarray  # (T, J) observed tau_j after the step.
+  joint_power: np.ndarray  # (T, J) substep mean of |tau_j dphi_j|, W.
+  head_velocity: np.ndarray  # (T,) observed v_1, m/s.
+  velocity: np.ndarray  # (T,) progress velocity v, m/s.
+  target_velocity: np.ndarray  # (T,) v_t, m/s.
+  reward: np.ndarray  # (T,)
+  constants: ProtocolConstants
+
+  @property
+  def steps(self) -> int:
+    return len(self.reward)
+
+  def prefix(self, steps: int) -> 'Trajectory':
+    """The first `steps` steps: the shorter episode with the same seed,
+    where the task's steps do not depend on the episode's length (those of
+    `TrackVelocity` do not: `episode_steps` only ends the episode)."""
+    return dataclasses.replace(self, **{
+        f.name: getattr(self, f.name)[:steps + (f.name in _POSE_FIELDS)]
+        for f in dataclasses.fields(self) if f.name != 'constants'})
+
+
+class TrajectoryCapture:
+  """Copies a `Trajectory` out of a snake environment as it steps.
+
+  `start(timestep)` after `reset()`, `step(timestep)` after each `step()`:
+  each copies a handful of small arrays (microseconds against a step's
+  milliseconds); `trajectory()` assembles them.
+  """
+
+  def __init__(self, env):
+    self._env = env
+    self._poses = None
+
+  def start(self, timestep: dm_env.TimeStep | None = None) -> None:
+    """Begins at the state after reset (`timestep` is not read)."""
+    del timestep
+    physics, snake_ = self._env.physics, self._env.task.snake
+    ids = np.asarray(physics.bind((*snake_.modules,
+                                   *snake_.wheels)).element_id)
+    # Copy the one slice of body rows that spans the snake (its bodies are
+    # contiguous in practice) per step; pick and order them once at the end.
+    self._lo, self._hi = int(ids.min()), int(ids.max()) + 1
+    self._order = ids - self._lo
+    self._head_id = int(physics.bind(snake_.head_site).element_id)
+    self._constants = protocol_constants(self._env)
+    self._poses, self._series = [], []
+    self._capture_pose()
+
+  def _capture_pose(self) -> None:
+    data = self._env.physics.data
+    self._poses.append((data.qpos.copy(), data.xpos[self._lo:self._hi].copy(),
+                        data.xquat[self._lo:self._hi].copy(),
+                        data.site_xpos[self._head_id].copy()))
+
+  def step(self, timestep: dm_env.TimeStep) -> None:
+    """Records the state and the task's figures after one control step."""
+    if self._poses is None:
+      raise RuntimeError(f'{type(self).__name__}.step before '
+                         'start(timestep).')
+    self._capture_pose()
+    task, obs = self._env.task, timestep.observation
+    self._series.append((
+        obs['snake/joints_pos'].copy(), obs['snake/joints_vel'].copy(),
+        obs['snake/joints_torque'].copy(), task.last_joint_power,
+        float(obs['snake/head_velocity'][0]), task.last_velocity,
+        task.target_velocity, float(timestep.reward)))
+
+  @property
+  def steps(self) -> int:
+    return len(self._series) if self._poses is not None else 0
+
+  def trajectory(self) -> Trajectory:
+    """The episode so far (no step where the first one diverged)."""
+    if self._poses is None:
+      raise RuntimeError(f'{type(self).__name__}.trajectory before '
+                         'start(timestep).')
+    qpos, xpos, xquat, head = (np.stack(c) for c in zip(*self._poses))
+    series = (np.array(c) for c in (zip(*self._series) if self._series
+                                    else [()] * 8))
+    return Trajectory(qpos, xpos[:, self._order], xquat[:, self._order],
+                      head, *series, constants=self._constants)
+
+
 def _nan_figures(n_joints: int) -> dict[str, np.ndarray]:
   return {c: np.array(np.nan) for c in metric_columns(n_joints)}
 
@@ -323,7 +433,8 @@ def _nan_figures(n_joints: int) -> dict[str, np.ndarray]:
 def evaluate(policy: Policy, target_velocity: float | None = None,
              steps: int = EPISODE_STEPS, skip: int = SKIP_STEPS,
              seed: int = 0, task_kwargs: Mapping | None = None,
-             domain: str = DOMAIN, task: str = TASK) -> EvalResult:
+             domain: str = DOMAIN, task: str = TASK, trajectory: bool = False
+             ) -> EvalResult | tuple[EvalResult, Trajectory]:
   """Runs the shared protocol: one episode of the default task.
 
   Args:
@@ -335,11 +446,16 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
     seed: Seed of the environment.
     task_kwargs: Further task or snake constants (see `suite.load`).
     domain, task: The registered task (`snake-suite list`).
+    trajectory: Also return the episode step by step (as numpy's
+      `return_counts` does), for a recording or gait measure of this very
+      episode; the figures are the same either way.
 
   Returns:
     An `EvalResult` with one power-profile entry per joint of the snake
     (`task_kwargs` may change its size); a diverged simulation ends the
     episode and gives NaN figures with `diverged=True` instead of raising.
+    With `trajectory`, (that result, the episode's `Trajectory`: up to the
+    divergence if it diverged).
 
   Raises:
     ValueError: Invalid steps/skip or task arguments, or a bad action.
@@ -353,7 +469,10 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
   head_progress = np.zeros(steps)
   authors_velocity = np.zeros(steps)
   joint_power = np.zeros((steps, constants.n_joints))
+  capture = TrajectoryCapture(env) if trajectory else None
   timestep = env.reset()
+  if capture is not None:
+    capture.start(timestep)
   diverged = False
   for k in range(steps):
     try:
@@ -361,6 +480,8 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
     except snake.SimulationDivergedError:
       diverged = True
       break
+    if capture is not None:
+      capture.step(timestep)
     velocity[k] = task.last_velocity
     head_progress[k] = task.last_head_progress
     authors_velocity[k] = task.last_authors_velocity
@@ -368,7 +489,7 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
   figures = (_nan_figures(constants.n_joints) if diverged else
              summarise(velocity, joint_power, skip, constants, head_progress,
                        authors_velocity))
-  return EvalResult(
+  result = EvalResult(
       velocity_mps=float(figures['velocity_mps']),
       head_progress_mps=float(figures['head_progress_mps']),
       authors_velocity_mps=float(figures['authors_velocity_mps']),
@@ -381,6 +502,7 @@ def evaluate(policy: Policy, target_velocity: float | None = None,
       p_over_floor=float(figures['p_over_floor']),
       diverged=diverged, target_velocity_mps=task.target_velocity,
       steps=steps, skip=skip, seed=seed)
+  return result if capture is None else (result, capture.trajectory())
 
 
 def record_actions(policy: Policy, steps: int, seed: int = 0,

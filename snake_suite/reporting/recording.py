@@ -7,6 +7,8 @@ that can fill one can be recorded:
 * the dm_env loop: `record_episode(env, policy)`, or wrap any loop's
   environment in `RecordingEnvironment(env)` and read `.episodes` afterwards;
   `EpisodeCapture` copies a few arrays per step (under 10 us), nothing else;
+* an evaluated episode: `episode_from_trajectory(geometry, trajectory)` of
+  the `Trajectory` that `evaluation.evaluate(..., trajectory=True)` kept;
 * the batched engine after the fact: `episode_from_states(env, qpos, ...)`
   computes the body poses from a trajectory's joint positions, or build
   `Episode(...)` from arrays directly.
@@ -57,7 +59,8 @@ from snake_suite.utils import fileio
 __all__ = ['APP_ID', 'COMPARE_OFFSET', 'FLOOR_SPACING', 'FLOOR_MARGIN',
     'MAX_PATH_POINTS', 'HEAD_MARKER_RADIUS', 'PATH_RADIUS', 'PALETTE',
     'WHEEL_COLOR', 'HEAD_COLOR', 'FLOOR_COLOR', 'SnakeGeometry', 'Episode',
-    'EpisodeCapture', 'episode_from_states', 'record_episode',
+    'EpisodeCapture', 'episode_from_trajectory', 'episode_from_states',
+    'record_episode',
     'RecordingEnvironment', 'log_episode', 'metadata_markdown',
     'parse_metadata', 'blueprint', 'save_rrd', 'log_episodes',
     'viewer_executable', 'RrdContents', 'read_rrd', 'benchmark']
@@ -188,75 +191,49 @@ class Episode:
                 episode_return=float(self.reward.sum()))
 
 
-class EpisodeCapture:
+class EpisodeCapture(evaluation.TrajectoryCapture):
   """Copies what an `Episode` needs from a composer snake environment.
 
   Call `start(timestep)` after `reset()` and `step(timestep)` after each
   `step()`: each copies a handful of small arrays. `episode()` assembles
-  them.
+  them. The copying is the protocol's (`evaluation.TrajectoryCapture`), so
+  that an episode captured by `evaluation.evaluate(..., trajectory=True)`
+  records as this one does (`episode_from_trajectory`).
   """
-
-  def __init__(self, env):
-    self._env = env
-    self._rows = None
 
   def start(self, timestep: dm_env.TimeStep) -> None:
     """Begins an episode at the state after reset."""
-    physics, task = self._env.physics, self._env.task
-    snake = task.snake
-    self._geometry = SnakeGeometry.from_snake(snake)
-    ids = np.asarray(physics.bind((*snake.modules, *snake.wheels)).element_id)
-    # Copy the one slice of body rows that spans the snake (its bodies are
-    # contiguous in practice) per step; pick and order them once at the end.
-    self._lo, self._hi = int(ids.min()), int(ids.max()) + 1
-    self._order = ids - self._lo
-    self._head_id = int(physics.bind(snake.head_site).element_id)
-    self._constants = evaluation.protocol_constants(self._env)
-    self._rows = ([], [], [], [])  # xpos, xquat, head, qpos
-    self._series = []
-    self._capture_pose()
-    del timestep
-
-  def _capture_pose(self) -> None:
-    data = self._env.physics.data
-    xpos, xquat, head, qpos = self._rows
-    xpos.append(data.xpos[self._lo:self._hi].copy())
-    xquat.append(data.xquat[self._lo:self._hi].copy())
-    head.append(data.site_xpos[self._head_id].copy())
-    qpos.append(data.qpos.copy())
-
-  def step(self, timestep: dm_env.TimeStep) -> None:
-    """Records the state and diagnostics after one control step."""
-    if self._rows is None:
-      raise RuntimeError('EpisodeCapture.step before start(timestep).')
-    self._capture_pose()
-    task = self._env.task
-    obs = timestep.observation
-    self._series.append((
-        obs['snake/joints_pos'].copy(), obs['snake/joints_torque'].copy(),
-        task.last_joint_power, float(obs['snake/head_velocity'][0]),
-        task.last_velocity, task.target_velocity, float(timestep.reward)))
-
-  @property
-  def steps(self) -> int:
-    return len(self._series) if self._rows is not None else 0
+    self._geometry = SnakeGeometry.from_snake(self._env.task.snake)
+    super().start(timestep)
 
   def episode(self, metadata: Mapping[str, Any] | None = None) -> Episode:
     """The episode so far (at least one step) as an `Episode`."""
     if not self.steps:
       raise ValueError('No step captured: nothing to record.')
-    xpos, xquat, head, qpos = (np.stack(r) for r in self._rows)
-    angle, torque, joint_power, head_v, v, target, reward = (
-        np.array(column) for column in zip(*self._series))
-    return Episode(
-        geometry=self._geometry, body_pos=xpos[:, self._order],
-        body_quat=xquat[:, self._order],
-        head_pos=head, joint_angle=angle, joint_torque=torque,
-        joint_power=joint_power,
-        normalised_power=self._constants.normalised_power(joint_power.sum(-1)),
-        head_velocity=head_v, velocity=v, target_velocity=target,
-        reward=reward, constants=self._constants,
-        metadata=dict(metadata or {}), qpos=qpos)
+    return episode_from_trajectory(self._geometry, self.trajectory(),
+                                   metadata)
+
+
+def episode_from_trajectory(geometry: SnakeGeometry,
+                            trajectory: evaluation.Trajectory,
+                            metadata: Mapping[str, Any] | None = None
+                            ) -> Episode:
+  """The `Episode` of a captured trajectory (`evaluation.Trajectory`).
+
+  Args:
+    geometry: The snake's, `SnakeGeometry.from_snake(env.task.snake)`.
+    trajectory: At least one step.
+    metadata: As for `record_episode`.
+  """
+  t = trajectory
+  return Episode(
+      geometry=geometry, body_pos=t.body_pos, body_quat=t.body_quat,
+      head_pos=t.head_pos, joint_angle=t.joint_angle,
+      joint_torque=t.joint_torque, joint_power=t.joint_power,
+      normalised_power=t.constants.normalised_power(t.joint_power.sum(-1)),
+      head_velocity=t.head_velocity, velocity=t.velocity,
+      target_velocity=t.target_velocity, reward=t.reward,
+      constants=t.constants, metadata=dict(metadata or {}), qpos=t.qpos)
 
 
 def episode_from_states(env, qpos: np.ndarray, velocity: np.ndarray,
