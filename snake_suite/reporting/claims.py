@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.protocol import evaluation
+from snake_suite.tasks import snake
 
 LINEAR_R2 = 0.9
 BO_TOLERANCE = 1.05
@@ -98,23 +99,36 @@ def gait_type(policy: Callable[[dm_env.TimeStep], np.ndarray],
               ) -> dict[str, float]:
   """Standstill fraction and body waves of a controller's gait.
 
-  Runs one episode at `target_velocity` and, after `skip` steps, averages
-  over steps: the fraction of joints with |dphi| < STANDSTILL_RAD_S, and
-  the number of waves along the body (half the sign changes of phi_1..N).
+  Runs one protocol episode at `target_velocity` (`evaluation.evaluate`)
+  and measures it with `gait_measures`; a reused evaluated episode gives
+  the same numbers without simulating.
+
+  Raises:
+    SimulationDivergedError: The episode diverged: no gait to measure.
   """
-  env = evaluation.make_environment(target_velocity, steps, seed,
-                                   task_kwargs)
-  timestep = env.reset()
-  still, waves = [], []
-  for k in range(steps):
-    timestep = env.step(policy(timestep))
-    if k < skip:
-      continue
-    phi = np.asarray(timestep.observation['snake/joints_pos'])
-    dphi = np.asarray(timestep.observation['snake/joints_vel'])
-    still.append(np.mean(np.abs(dphi) < STANDSTILL_RAD_S))
-    signs = np.sign(phi[np.abs(phi) > 1e-3])
-    waves.append(np.count_nonzero(np.diff(signs)) / 2.0)
+  result, trajectory = evaluation.evaluate(
+      policy, target_velocity, steps, skip, seed, task_kwargs,
+      trajectory=True)
+  if result.diverged:
+    raise snake.SimulationDivergedError(
+        f'the episode at v_t = {target_velocity} m/s diverged after '
+        f'{trajectory.steps} of {steps} steps: no gait to measure.')
+  return gait_measures(trajectory.joint_angle, trajectory.joint_velocity,
+                       skip)
+
+
+def gait_measures(joint_angle: np.ndarray, joint_velocity: np.ndarray,
+                  skip: int) -> dict[str, float]:
+  """`gait_type`'s figures from an episode's observed joint angles and
+  velocities (steps, joints; a `Trajectory`'s): after `skip` steps, the
+  mean over steps of the fraction of joints with |dphi| < STANDSTILL_RAD_S,
+  and of the number of waves along the body (half the sign changes of
+  phi_1..N, ignoring joints within 1e-3 rad of zero)."""
+  phi = np.asarray(joint_angle, dtype=np.float64)[skip:]
+  dphi = np.asarray(joint_velocity, dtype=np.float64)[skip:]
+  still = np.mean(np.abs(dphi) < STANDSTILL_RAD_S, axis=-1)
+  waves = [np.count_nonzero(np.diff(np.sign(p[np.abs(p) > 1e-3]))) / 2.0
+           for p in phi]
   return {'standstill_fraction': float(np.mean(still)),
           'body_waves': float(np.mean(waves))}
 

@@ -21,7 +21,7 @@ alone and the envelope columns are NaN.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Collection, Sequence
 
 import numpy as np
 import pandas as pd
@@ -62,14 +62,18 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
 
 
 def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
-                  name: str, task: suite.TaskSpec) -> dict:
-  """One target's row; a module-level function so that workers can run it."""
+                  name: str, task: suite.TaskSpec, keep: bool
+                  ) -> tuple[dict, evaluation.Trajectory | None]:
+  """One target's row (and its trajectory if `keep`); a module-level
+  function so that workers can run it."""
   torch.set_num_threads(1)  # the same arithmetic in every process.
   result = evaluation.evaluate(policy, target_velocity=float(target),
                                steps=steps, skip=skip, seed=seed,
                                task_kwargs=task.task_kwargs,
-                               domain=task.domain, task=task.task)
-  return result.as_row(controller=name)
+                               domain=task.domain, task=task.task,
+                               trajectory=keep)
+  result, trajectory = result if keep else (result, None)
+  return result.as_row(controller=name), trajectory
 
 
 def evaluate_policy(policy, name: str,
@@ -79,19 +83,29 @@ def evaluate_policy(policy, name: str,
                     skip: int = evaluation.SKIP_STEPS,
                     progress: bool = False,
                     workers: int = DEFAULT_WORKERS,
-                    task: suite.TaskSpec | None = None) -> pd.DataFrame:
+                    task: suite.TaskSpec | None = None,
+                    trajectories: Collection[float] = ()
+                    ) -> pd.DataFrame | tuple[
+                        pd.DataFrame, dict[float, evaluation.Trajectory]]:
   """The protocol at every target, as a result table with tracking columns.
 
   The targets' episodes are independent, so `workers` processes share them
   (forked, one torch thread each); the rows are the same for any number of
   workers and come back in target order.
+
+  With `trajectories` (target velocities), also returns {target:
+  `evaluation.Trajectory`} of those among `targets` (equal floats), so
+  that a recording or gait measure of them needs no second simulation:
+  (table, trajectories).
   """
   if not isinstance(workers, int) or workers < 1:
     raise ValueError(f'workers must be an integer >= 1, got {workers!r}.')
   task = task or suite.TaskSpec()
-  jobs = [(policy, float(t), steps, skip, seed, name, task) for t in targets]
-  rows = parallel.run_jobs(_evaluate_one, jobs, workers, 'evaluation', 'target',
-                            progress)
+  keep = {float(t) for t in trajectories}
+  jobs = [(policy, float(t), steps, skip, seed, name, task, float(t) in keep)
+          for t in targets]
+  rows, kept = zip(*parallel.run_jobs(_evaluate_one, jobs, workers,
+                                      'evaluation', 'target', progress))
   table = evaluation.results_table(rows)
   table['velocity_error_mps'] = (table['velocity_mps']
                                  - table['target_velocity_mps']).abs()
@@ -101,7 +115,9 @@ def evaluate_policy(policy, name: str,
   else:
     table['envelope_power_w'] = np.nan
   table['power_over_envelope'] = table['power_w'] / table['envelope_power_w']
-  return table
+  if not keep:
+    return table
+  return table, {job[1]: t for job, t in zip(jobs, kept) if t is not None}
 
 
 def summarise(table: pd.DataFrame) -> dict:

@@ -64,7 +64,8 @@ def most_efficient_gait(table: str | os.PathLike, target_velocity: float,
 
 
 def record(controller: Controller, target_velocity: float, seed: int,
-           steps: int | None, task: suite.TaskSpec | None = None):
+           steps: int | None, task: suite.TaskSpec | None = None,
+           trajectory: evaluation.Trajectory | None = None):
   """Runs one episode of `controller`; returns (env, episode).
 
   Args:
@@ -73,6 +74,13 @@ def record(controller: Controller, target_velocity: float, seed: int,
     seed: The environment's seed.
     steps: Control steps to record (None: the whole episode).
     task: The task (default: the paper's `snake/track_velocity`).
+    trajectory: This very episode, already simulated (the same controller,
+      v_t, seed and task, by `evaluation.evaluate(..., trajectory=True)`):
+      its first `steps` are recorded instead of simulating them again, and
+      `env` is returned unstepped. The caller vouches that it is the same
+      episode; one longer than `steps` must be of a task whose steps do not
+      depend on the episode's length (`Trajectory.prefix`). One shorter
+      (it diverged) is simulated again, which raises as it did.
   """
   task = task or suite.TaskSpec()
   task_kwargs = dict(task.task_kwargs, target_velocity=target_velocity)
@@ -81,6 +89,12 @@ def record(controller: Controller, target_velocity: float, seed: int,
   metadata = dict(controller.metadata, seed=seed,
                   task=f'{task.domain}/{task.task}', task_kwargs=task_kwargs,
                   steps=steps)
+  whole = env.task.episode_steps
+  length = whole if steps is None else min(steps, whole)
+  if trajectory is not None and 1 <= length <= trajectory.steps:
+    return env, recording.episode_from_trajectory(
+        recording.SnakeGeometry.from_snake(env.task.snake),
+        trajectory.prefix(length), metadata)
   episode = recording.record_episode(env, controller.make(), steps, metadata)
   return env, episode
 
