@@ -1,14 +1,16 @@
 """`snake-suite reproduce`: the comparison's arithmetic and a small full run."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite import cli
+from snake_suite import cli, suite
+from snake_suite.agents import controllers
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import recording, reproduce
+from snake_suite.reporting import claims, recording, replay, reproduce
 
 
 def test_comparison_interpolates_the_envelope_at_the_ppo_speed():
@@ -28,7 +30,71 @@ def test_comparison_interpolates_the_envelope_at_the_ppo_speed():
   assert summary['targets_where_ppo_saves'] == 1
 
 
-def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys):
+def _old_gait_type(policy, target_velocity, steps, skip, seed):
+  """`claims.gait_type` as it was before it read a trajectory: its own
+  loop over a fresh episode, the reference the reuse must match."""
+  env = evaluation.make_environment(target_velocity, steps, seed)
+  timestep = env.reset()
+  still, waves = [], []
+  for k in range(steps):
+    timestep = env.step(policy(timestep))
+    if k < skip:
+      continue
+    phi = np.asarray(timestep.observation['snake/joints_pos'])
+    dphi = np.asarray(timestep.observation['snake/joints_vel'])
+    still.append(np.mean(np.abs(dphi) < claims.STANDSTILL_RAD_S))
+    signs = np.sign(phi[np.abs(phi) > 1e-3])
+    waves.append(np.count_nonzero(np.diff(signs)) / 2.0)
+  return {'standstill_fraction': float(np.mean(still)),
+          'body_waves': float(np.mean(waves))}
+
+
+def _assert_same_episode(reused, simulated):
+  for field in dataclasses.fields(recording.Episode):
+    a, b = getattr(reused, field.name), getattr(simulated, field.name)
+    if isinstance(a, np.ndarray):
+      np.testing.assert_array_equal(a, b, err_msg=field.name, strict=True)
+    else:
+      assert a == b, field.name
+
+
+@pytest.mark.parametrize('steps, record_steps, episode_steps', [
+    (60, 20, None),  # the small budget: the first 20 of a 60-step episode.
+    (30, None, 30)])  # the paper's: the whole episode, its LAST step too.
+def test_a_reused_evaluation_records_and_measures_as_simulated(
+    steps, record_steps, episode_steps):
+  """The episode `write_report` reuses is the one it simulated again: the
+  recording of the evaluated trajectory equals `replay.record`'s array by
+  array, and its gait type equals a fresh episode's bit for bit."""
+  learned = controllers.resolve('ppo:pretrained')
+  policy = learned.make()
+  kwargs = {} if episode_steps is None else {'episode_steps': episode_steps}
+  task = suite.TaskSpec(task_kwargs=kwargs)
+  seed, skip = 1, 10
+  for v in (0.05, 0.25):
+    _, trajectory = evaluation.evaluate(policy, v, steps, skip, seed, kwargs,
+                                        trajectory=True)
+    _, reused = replay.record(learned, v, seed, record_steps, task,
+                              trajectory=trajectory)
+    _, simulated = replay.record(learned, v, seed, record_steps, task)
+    assert reused.steps == (record_steps or steps)
+    _assert_same_episode(reused, simulated)
+    measured = claims.gait_measures(trajectory.joint_angle,
+                                    trajectory.joint_velocity, skip)
+    if not kwargs:
+      assert measured == _old_gait_type(policy, v, steps, skip, seed)
+      assert claims.gait_type(policy, v, steps, skip, seed) == measured
+
+
+def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys,
+                                                      monkeypatch):
+  # Each PPO episode is simulated once, by the evaluation: neither the
+  # recording nor the gait-type claim runs it again.
+  recorded = []
+  record_episode = recording.record_episode
+  monkeypatch.setattr(recording, 'record_episode', lambda env, policy, *a: (
+      recorded.append(a[1]['controller']) or record_episode(env, policy, *a)))
+  monkeypatch.setattr(claims, 'gait_type', None)
   out = tmp_path / 'report'
   argv = ['reproduce', '--full', '--budget', 'small', '--out', str(out),
           '--quiet']
@@ -51,6 +117,7 @@ def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys):
   contents = recording.read_rrd(out / 'episodes.rrd')
   assert len(contents.steps('summary/ppo_0.05/reward')) == (
       reproduce.SMALL.record_steps)
+  assert recorded == ['gait_equation'] * 2
   # A second run finds every stage finished and rebuilds the same report.
   assert cli.main(argv) == 0
   pd.testing.assert_frame_equal(pd.read_csv(out / 'comparison.csv'),

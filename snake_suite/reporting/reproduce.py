@@ -286,8 +286,17 @@ def headline(comparison: pd.DataFrame) -> dict:
 
 
 def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
-                path: pathlib.Path, seed: int = 0) -> list[str]:
-  """Records PPO and the best gait at 0.05 and 0.25 m/s into one .rrd."""
+                path: pathlib.Path, seed: int = 0,
+                trajectories: Mapping[float, evaluation.Trajectory] | None =
+                None) -> list[str]:
+  """Records PPO and the best gait at 0.05 and 0.25 m/s into one .rrd.
+
+  PPO's episodes are taken from `trajectories` (its evaluated episodes:
+  the same seed and task, `budget.steps` long) where they hold the
+  velocity, else simulated. The gaits' are simulated: the envelope's
+  batched re-evaluation ran them at the task's default v_t and keeps no
+  poses, so no evaluated episode is theirs.
+  """
   # Local: recording needs Rerun, which only this stage of reproduce uses.
   from snake_suite.reporting import recording, replay
   episodes = {}
@@ -301,10 +310,22 @@ def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
     for name, controller in ((f'ppo_{v:g}', learned),
                              (f'gait_{v:g}',
                               controllers.gait_controller(params))):
-      _, episodes[name] = replay.record(controller, v, seed,
-                                        budget.record_steps)
+      _, episodes[name] = replay.record(
+          controller, v, seed, budget.record_steps,
+          trajectory=(trajectories or {}).get(v) if controller is learned
+          else None)
   recording.save_rrd(path, episodes)
   return list(episodes)
+
+
+def _gait_type(policy, velocity: float, budget: Budget, seed: int,
+               trajectory: evaluation.Trajectory | None) -> dict[str, float]:
+  """`claims.gait_type` of the evaluated episode where it ran to the end
+  (it is the episode `gait_type` would simulate), else simulated."""
+  if trajectory is not None and trajectory.steps == budget.steps:
+    return claims.gait_measures(trajectory.joint_angle,
+                                trajectory.joint_velocity, budget.skip)
+  return claims.gait_type(policy, velocity, budget.steps, budget.skip, seed)
 
 
 def format_comparison(comparison: pd.DataFrame) -> str:
@@ -330,9 +351,14 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   """Evaluates, draws and writes the report folder; returns the headline."""
   out.mkdir(parents=True, exist_ok=True)
   started = time.perf_counter()
-  ppo_rows = ppo_report.evaluate_policy(
+  # The episodes at the recorded and gait-type speeds are kept, so that the
+  # recording and the gait-type claim reuse them instead of simulating them
+  # again (the same policy, target, seed, task and steps).
+  ppo_rows, trajectories = ppo_report.evaluate_policy(
       artefacts.policy, artefacts.policy_name, _targets(budget), seed=seed,
-      steps=budget.steps, skip=budget.skip, progress=progress)
+      steps=budget.steps, skip=budget.skip, progress=progress,
+      trajectories=claims.GAIT_TYPE_VELOCITIES + (
+          RECORD_VELOCITIES if record else ()))
   envelope, drift = fresh_envelope(artefacts.grid, artefacts.bayesopt,
                                    budget, seed)
   evaluation.write_table(ppo_rows, out / 'ppo_results.csv')
@@ -363,9 +389,9 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
                       str(out / 'figure5'))
   _replicated_figure3(out)
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
-                          seed) if record else [])
-  gait_types = {v: claims.gait_type(artefacts.policy, v, budget.steps,
-                                        budget.skip, seed)
+                          seed, trajectories) if record else [])
+  gait_types = {v: _gait_type(artefacts.policy, v, budget, seed,
+                              trajectories.get(v))
                 for v in claims.GAIT_TYPE_VELOCITIES}
   measured, claim_numbers = claims.measure(
       comparison, ppo_rows, envelope, artefacts.grid, artefacts.bayesopt,
