@@ -17,6 +17,11 @@ with the batched engine, and writes a report folder:
   episodes.rrd          Rerun recording of both controllers at 0.05 and
                         0.25 m/s.
 
+Each PPO episode is simulated once: the recording and the gait-type claim
+read the evaluated episodes at 0.05 and 0.25 m/s (`evaluate_policy`'s
+`trajectories`), so at the paper's budget the report steps 46 PPO episodes,
+the envelope's sets (batched) and the 2 recorded gait episodes.
+
 Full path (`--full`): grid search, BO, PPO training and evaluation from
 scratch with the paper's budgets (or `--budget small`, a smoke test of
 minutes), each stage resumable in its own sub-folder; then the same report
