@@ -324,7 +324,7 @@ class EvalResult:
 _POSE_FIELDS = ('qpos', 'body_pos', 'body_quat', 'head_pos')
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # arrays: no elementwise ==.
 class Trajectory:
   """One simulated episode, step by step: what its recording
   (`reporting.recording`) and its gait measures (`reporting.claims`) read,
