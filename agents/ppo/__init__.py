@@ -1,11 +1,12 @@
 """PPO for the snake tasks: the policy and its update (`policy`), the
-training loop (`train`) and the parallel environment copies (`workers`).
+training loop (`train`), the parallel environment copies (`workers`) and
+the constrained objective's pieces (`lagrangian`: PPO-Lagrangian).
 
     from snake_suite.agents import ppo
     policy = ppo.load_pretrained()      # policy(timestep) -> action
 """
 
-from snake_suite.agents.ppo import train, workers
+from snake_suite.agents.ppo import lagrangian, train, workers
 from snake_suite.agents.ppo.policy import (
     ACT_DIM,
     CHECKPOINT_FORMAT,
@@ -36,7 +37,7 @@ __all__ = [
     'ACT_DIM', 'CHECKPOINT_FORMAT', 'OBS_DIM', 'PRETRAINED_CONFIG',
     'PRETRAINED_POLICY', 'Agent', 'CheckpointError', 'PPOConfig',
     'PPOPolicy', 'RunningMeanStd', 'compute_gae', 'explained_variance',
-    'export_policy', 'layer_init', 'load_checkpoint', 'load_policy',
-    'load_pretrained', 'load_variant', 'normalize_obs', 'ppo_update',
-    'pretrained_metadata', 'save_checkpoint', 'shipped_variants', 'train',
-    'workers']
+    'export_policy', 'lagrangian', 'layer_init', 'load_checkpoint',
+    'load_policy', 'load_pretrained', 'load_variant', 'normalize_obs',
+    'ppo_update', 'pretrained_metadata', 'save_checkpoint',
+    'shipped_variants', 'train', 'workers']

@@ -42,6 +42,14 @@ ACT_DIM = 8  # one servo target per joint of the default snake.
 # (`workers.EnvSpec.dims`); a checkpoint carries its sizes in its weights.
 CHECKPOINT_FORMAT = 'snake_suite.ppo/1'
 EXECUTORS = ('local', 'ray')
+# What a run optimises (`PPOConfig.objective`): the task's reward, or least
+# power under the tracking constraint (docs/ppo.md, "Constrained PPO
+# (PPO-Lagrangian)").
+OBJECTIVES = ('reward', 'lagrangian')
+# The tasks whose constraint |v̄ - v_t| <= tolerance is their objective: the
+# velocity-tracking ones (the follow_* tasks track a position instead).
+LAGRANGIAN_TASKS = ('track_velocity', 'track_velocity_torque',
+                    'track_velocity_wheelless')
 PRETRAINED_POLICY = 'ppo_policy.pt'
 PRETRAINED_CONFIG = 'ppo_policy.json'
 
@@ -134,6 +142,25 @@ class PPOConfig:
   """Torch threads of the update phase. 2 is 1.6x faster on an idle 2-core
   machine but 20x slower when another process holds a core (OpenMP threads
   wait for each other), so 1 by default."""
+  objective: str = 'reward'
+  """What the policy optimises: 'reward' (the task's reward: the paper's)
+  or 'lagrangian' (PPO-Lagrangian: least joint power subject to
+  |v̄ - v_t| <= lagrangian_tolerance for every target, one Lagrange
+  multiplier per target learned by dual ascent; local executor, velocity
+  tasks only)."""
+  lagrangian_tolerance: float = 0.01
+  """Objective lagrangian: the constraint |v̄ - v_t| <= this, m/s (the
+  paper's claim: tracking within 0.01 m/s)."""
+  lagrangian_init: float = 1.0
+  """Objective lagrangian: initial multiplier of every target, >= 0 (1:
+  power and tracking advantages weigh equally at the start)."""
+  lagrangian_lr: float = 10.0
+  """Objective lagrangian: dual ascent step per m/s of violation, lambda +=
+  lr * clip(J - tolerance, -tolerance, tolerance) per update in which the
+  target's episodes ended (10: at most 0.1 per step at 0.01 m/s)."""
+  lagrangian_power_scale: float = 50.0
+  """Objective lagrangian: the reward is -P / this, W (50: the shipped
+  policy's mean training power was 46 W)."""
 
   def __post_init__(self):
     self.policy_hidden = tuple(int(h) for h in self.policy_hidden)
@@ -144,6 +171,26 @@ class PPOConfig:
       if not check(value):
         raise ValueError(f'PPOConfig.{name} (--{name.replace("_", "-")}) '
                          f'must be {wanted}, got {value!r}.')
+    if self.objective == 'lagrangian':
+      if self.executor != 'local':
+        raise ValueError(
+            "PPOConfig.objective lagrangian runs with executor 'local' only "
+            '(--executor local): the Ray rollout actors do not return the '
+            'cost critic\'s values or the signed tracking error it needs.')
+      if self.domain != 'snake' or self.task not in LAGRANGIAN_TASKS:
+        raise ValueError(
+            f'PPOConfig.objective lagrangian constrains velocity tracking: '
+            f'task must be one of {LAGRANGIAN_TASKS} of domain snake, got '
+            f'{self.domain}/{self.task}.')
+    else:
+      changed = [f.name for f in dataclasses.fields(self)
+                 if f.name.startswith('lagrangian_')
+                 and getattr(self, f.name) != f.default]
+      if changed:
+        flags = ', '.join('--' + n.replace('_', '-') for n in changed)
+        raise ValueError(f'PPOConfig.{changed[0]} ({flags}) applies only '
+                         "with objective 'lagrangian' (--objective "
+                         f'lagrangian); objective is {self.objective!r}.')
     if self.executor == 'ray' and self.num_workers < 1:
       raise ValueError('PPOConfig.executor ray needs num_workers >= 1 '
                        '(--num-workers: the rollout actors).')
@@ -227,6 +274,11 @@ _FIELD_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
                  'a non-empty list of target velocities > 0'),
     'policy_hidden': (lambda v: all(h >= 1 for h in v), 'layer sizes >= 1'),
     'executor': (lambda v: v in EXECUTORS, f'one of {EXECUTORS}'),
+    'objective': (lambda v: v in OBJECTIVES, f'one of {OBJECTIVES}'),
+    **{name: (_is_float(0.0), 'a finite number > 0') for name in (
+        'lagrangian_tolerance', 'lagrangian_lr', 'lagrangian_power_scale')},
+    'lagrangian_init': (_is_float(0.0, low_open=False),
+                        'a finite number >= 0'),
     'ray_address': (lambda v: v is None or (isinstance(v, str) and v.strip()),
                     'None or a Ray address HOST:PORT'),
     'value_hidden': (lambda v: all(h >= 1 for h in v), 'layer sizes >= 1'),
@@ -253,7 +305,14 @@ def _mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int,
 
 
 class Agent(nn.Module):
-  """Gaussian policy with state-independent log-std, and a value network."""
+  """Gaussian policy with state-independent log-std, and a value network.
+
+  With `objective='lagrangian'` it also holds `cost_critic`, a second value
+  network (the same layers as `critic`) for the tracking cost, built after
+  the policy so that the policy's initial weights are those of the reward
+  objective at the same seed. Otherwise `cost_critic` is None and the
+  module is exactly the reward objective's. Acting reads only the policy.
+  """
 
   def __init__(self, config: PPOConfig, obs_dim: int = OBS_DIM,
                act_dim: int = ACT_DIM):
@@ -263,9 +322,22 @@ class Agent(nn.Module):
                            out_std=0.01)
     self.actor_logstd = nn.Parameter(
         torch.full((1, act_dim), float(config.init_log_std)))
+    self.cost_critic = (_mlp(obs_dim, config.value_hidden, 1, out_std=1.0)
+                        if config.objective == 'lagrangian' else None)
 
   def get_value(self, x: torch.Tensor) -> torch.Tensor:
     return self.critic(x)
+
+  def get_cost_value(self, x: torch.Tensor) -> torch.Tensor:
+    """V_c(x), the discounted tracking cost to come (objective lagrangian)."""
+    return self.cost_critic(x)
+
+  def reward_parameters(self) -> list[nn.Parameter]:
+    """The policy's and the reward critic's parameters: all but the cost
+    critic's (their gradient norm is clipped apart from the cost critic's)."""
+    cost = {id(p) for p in (self.cost_critic.parameters()
+                            if self.cost_critic is not None else ())}
+    return [p for p in self.parameters() if id(p) not in cost]
 
   def get_action_and_value(self, x: torch.Tensor,
                            action: torch.Tensor | None = None,
@@ -371,14 +443,43 @@ def explained_variance(y_pred: np.ndarray, y_true: np.ndarray) -> float:
 
 # --- The update ---------------------------------------------------------------
 
+def _value_loss(newvalue: torch.Tensor, returns: torch.Tensor,
+                values: torch.Tensor, config: PPOConfig) -> torch.Tensor:
+  """0.5 * squared error of a critic, clipped as `config.clip_vloss` says."""
+  if config.clip_vloss:
+    v_loss_unclipped = (newvalue - returns) ** 2
+    v_clipped = values + torch.clamp(newvalue - values, -config.clip_coef,
+                                     config.clip_coef)
+    v_loss_clipped = (v_clipped - returns) ** 2
+    return 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
+  return 0.5 * ((newvalue - returns) ** 2).mean()
+
+
+def _normalised(advantages: torch.Tensor, config: PPOConfig) -> torch.Tensor:
+  if not config.norm_adv:
+    return advantages
+  return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+
 def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer,
                batch: dict[str, torch.Tensor], config: PPOConfig,
                generator: torch.Generator) -> dict[str, float]:
-  """Minibatch epochs of the clipped surrogate; returns the update's stats."""
+  """Minibatch epochs of the clipped surrogate; returns the update's stats.
+
+  With `objective='lagrangian'` the batch also holds the cost critic's
+  'cost_advantages', 'cost_returns' and 'cost_values', and 'multipliers'
+  (lambda of each sample's target). The surrogate then reads the PPO-
+  Lagrangian advantage (A_r - lambda * A_c) / (1 + lambda), A_r and A_c each
+  normalised per minibatch if `norm_adv`; the cost critic's loss joins the
+  value loss (times vf_coef), and its gradient norm is clipped to
+  max_grad_norm apart from the rest, so that the cost's scale never
+  shrinks the policy's step. The minibatches are drawn as for the reward.
+  """
   b_obs, b_actions = batch['obs'], batch['actions']
   b_logprobs, b_advantages = batch['logprobs'], batch['advantages']
   b_returns, b_values = batch['returns'], batch['values']
   batch_size, minibatch_size = config.batch_size, config.minibatch_size
+  lagrangian = config.objective == 'lagrangian'
   clipfracs = []
   approx_kl = old_approx_kl = torch.tensor(0.0)
   for _ in range(config.update_epochs):
@@ -395,37 +496,49 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer,
         clipfracs.append(
             ((ratio - 1.0).abs() > config.clip_coef).float().mean().item())
 
-      mb_advantages = b_advantages[mb_inds]
-      if config.norm_adv:
-        mb_advantages = ((mb_advantages - mb_advantages.mean())
-                         / (mb_advantages.std() + 1e-8))
+      mb_advantages = _normalised(b_advantages[mb_inds], config)
+      if lagrangian:
+        multipliers = batch['multipliers'][mb_inds]
+        mb_cost_advantages = _normalised(batch['cost_advantages'][mb_inds],
+                                         config)
+        mb_advantages = ((mb_advantages - multipliers * mb_cost_advantages)
+                         / (1.0 + multipliers))
 
       pg_loss1 = -mb_advantages * ratio
       pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - config.clip_coef,
                                               1 + config.clip_coef)
       pg_loss = torch.max(pg_loss1, pg_loss2).mean()
 
-      newvalue = newvalue.view(-1)
-      if config.clip_vloss:
-        v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
-        v_clipped = b_values[mb_inds] + torch.clamp(
-            newvalue - b_values[mb_inds], -config.clip_coef, config.clip_coef)
-        v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
-        v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
-      else:
-        v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+      v_loss = _value_loss(newvalue.view(-1), b_returns[mb_inds],
+                           b_values[mb_inds], config)
 
       entropy_loss = entropy.mean()
       loss = pg_loss - config.ent_coef * entropy_loss + v_loss * config.vf_coef
+      if lagrangian:
+        cost_v_loss = _value_loss(
+            agent.get_cost_value(b_obs[mb_inds]).view(-1),
+            batch['cost_returns'][mb_inds], batch['cost_values'][mb_inds],
+            config)
+        loss = loss + cost_v_loss * config.vf_coef
 
       optimizer.zero_grad()
       loss.backward()
-      nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+      if lagrangian:
+        nn.utils.clip_grad_norm_(agent.reward_parameters(),
+                                 config.max_grad_norm)
+        nn.utils.clip_grad_norm_(agent.cost_critic.parameters(),
+                                 config.max_grad_norm)
+      else:
+        nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
       optimizer.step()
 
     if config.target_kl is not None and approx_kl > config.target_kl:
       break
 
+  cost_stats = {} if not lagrangian else {
+      'cost_v_loss': cost_v_loss.item(),
+      'cost_explained_variance': explained_variance(
+          batch['cost_values'].numpy(), batch['cost_returns'].numpy())}
   return {
       'pg_loss': pg_loss.item(),
       'v_loss': v_loss.item(),
@@ -436,6 +549,7 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer,
       'explained_variance': explained_variance(b_values.numpy(),
                                                b_returns.numpy()),
       'action_std': float(agent.actor_logstd.detach().exp().mean()),
+      **cost_stats,
   }
 
 

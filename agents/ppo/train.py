@@ -14,6 +14,10 @@ and resumed any number of times ends with the weights of one that never
 stopped. Ctrl-C writes the last completed update's checkpoint first.
 Checkpoints of older versions, without the environments, resume with fresh
 episodes.
+
+`PPOConfig(objective='lagrangian')` trains PPO-Lagrangian instead of the
+task's reward (`ppo.lagrangian`): its checkpoints add the multipliers and
+the episodes' running tracking errors, its log the `LAGRANGIAN_LOG_FIELDS`.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ import torch
 import tqdm
 
 from snake_suite.agents import search
-from snake_suite.agents.ppo import policy, ray_rollouts, workers
+from snake_suite.agents.ppo import lagrangian, policy, ray_rollouts, workers
 from snake_suite.tasks import snake
 from snake_suite.utils import fileio, locks
 
@@ -50,6 +54,22 @@ LOG_FIELDS = ('update', 'global_step', 'episodes', 'time_s', 'sps',
               'velocity_error', 'power', 'learning_rate', 'pg_loss', 'v_loss',
               'entropy', 'old_approx_kl', 'approx_kl', 'clipfrac',
               'explained_variance', 'action_std')
+# What a lagrangian run's log has after LOG_FIELDS (a reward run's log has
+# LOG_FIELDS only, as before the option): the multipliers' mean and
+# largest value after the update's dual step, the mean |v̄ - v_t| of the
+# episodes that ended in its rollout and that of the worst target (NaN:
+# none ended), and the cost critic's loss and explained variance.
+LAGRANGIAN_LOG_FIELDS = ('lagrange_multiplier', 'lagrange_multiplier_max',
+                         'episode_velocity_error',
+                         'episode_velocity_error_max', 'cost_v_loss',
+                         'cost_explained_variance')
+
+
+def log_fields(config: policy.PPOConfig) -> tuple[str, ...]:
+  """The columns of a run's log.csv (and its log rows' keys)."""
+  if config.objective == 'lagrangian':
+    return LOG_FIELDS + LAGRANGIAN_LOG_FIELDS
+  return LOG_FIELDS
 
 
 def _env_spec(config: policy.PPOConfig) -> workers.EnvSpec:
@@ -97,8 +117,17 @@ class Trainer:
     # continue from: a checkpoint's, or this trainer's after `train` closed
     # its own workers. None: `attach` starts fresh episodes.
     self._resume: dict[str, Any] | None = None
+    self.lagrangian = config.objective == 'lagrangian'
+    if self.lagrangian:  # one multiplier per target velocity.
+      self.multiplier_targets = lagrangian.targets(config)
+      self.multipliers = np.full(len(self.multiplier_targets),
+                                 float(config.lagrangian_init))
     if state is not None:
       self._restore(state)
+
+  @property
+  def log_fields(self) -> tuple[str, ...]:
+    return log_fields(self.config)
 
   # --- state ---------------------------------------------------------------
 
@@ -119,6 +148,10 @@ class Trainer:
         'log': self.log,
         'observation_keys': list(self.observation_keys),
     }
+    if self.lagrangian:
+      state['lagrangian'] = policy.tensor_tree(
+          {'targets': self.multiplier_targets,
+           'multipliers': self.multipliers})
     rollout = (self._rollout_state() if self._workers is not None
                else self._resume)
     if rollout is not None:
@@ -127,9 +160,12 @@ class Trainer:
 
   def _rollout_state(self) -> dict[str, Any]:
     """The environment copies and what the learner keeps of their episodes."""
-    return {'workers': self._workers.state_dict(), 'obs': self._obs,
-            'returns': self._returns,
-            'episode_returns': self._episode_returns}
+    state = {'workers': self._workers.state_dict(), 'obs': self._obs,
+             'returns': self._returns,
+             'episode_returns': self._episode_returns}
+    if self.lagrangian:
+      state['episode_errors'] = self._episode_errors.state_dict()
+    return state
 
   def _snapshot(self) -> dict[str, Any]:
     """`state_dict()` as a copy that the next updates leave alone."""
@@ -149,6 +185,12 @@ class Trainer:
     self.episodes = int(state['episodes'])
     self.elapsed = float(state['elapsed'])
     self.log = [dict(row) for row in state['log']]
+    if self.lagrangian:
+      saved = policy.numpy_tree(state['lagrangian'])
+      if not np.array_equal(saved['targets'], self.multiplier_targets):
+        raise ValueError(f"saved multipliers of targets {saved['targets']}, "
+                         f'the config has {self.multiplier_targets}')
+      self.multipliers = saved['multipliers'].astype(np.float64)
     if 'rollout' in state:
       rollout = policy.numpy_tree(state['rollout'])
       shape = (self.config.num_envs, self.obs_dim)
@@ -187,6 +229,9 @@ class Trainer:
   def attach(self, workers: workers.RolloutWorkers) -> None:
     """`collect` steps `workers` next: fresh episodes, or the saved ones."""
     self._workers = workers
+    if self.lagrangian:
+      self._episode_errors = lagrangian.EpisodeErrors(
+          workers.num_envs, lagrangian.skip_steps(self.config.episode_steps))
     if self._resume is None:
       self._obs = workers.reset()
       self._returns = np.zeros(workers.num_envs)  # for reward scaling.
@@ -197,6 +242,8 @@ class Trainer:
     self._obs = rollout['obs']
     self._returns = rollout['returns']
     self._episode_returns = rollout['episode_returns']
+    if self.lagrangian:
+      self._episode_errors.load_state_dict(rollout['episode_errors'])
 
   def collect(self):
     """One rollout of num_steps per copy; returns (batch, stats)."""
@@ -220,10 +267,16 @@ class Trainer:
     b_logprobs, b_values = torch.zeros(shape), torch.zeros(shape)
     rewards, ends, discounts, final_values = (np.zeros(shape) for _ in range(4))
     velocity_error, power = np.zeros(shape), np.zeros(shape)
+    if self.lagrangian:  # what the cost's GAE and the dual step read.
+      cost = {key: np.zeros(shape) for key in (
+          'cost_values', 'final_cost_values', 'signed_error', 'targets')}
     for step in range(c.num_steps):
       nobs, action, logprob, value = self._policy_step(obs)
       b_obs[step], b_actions[step] = nobs, action
       b_logprobs[step], b_values[step] = logprob, value
+      if self.lagrangian:
+        with torch.no_grad():
+          cost['cost_values'][step] = self.agent.get_cost_value(nobs).view(-1)
       # Step with the clipped action, store the raw sample (as SB3 does).
       clipped = np.clip(action.numpy(), -snake.ACTION_LIMIT,
                         snake.ACTION_LIMIT)
@@ -234,17 +287,41 @@ class Trainer:
       power[step] = out.power
       if out.last.any():
         final_values[step, out.last] = self._value(out.final_obs[out.last])
+      if self.lagrangian:
+        cost['signed_error'][step] = out.velocity - out.target
+        cost['targets'][step] = out.target
+        if out.last.any():
+          cost['final_cost_values'][step, out.last] = self._cost_value(
+              out.final_obs[out.last])
       obs = out.obs
-    return {'obs': b_obs, 'actions': b_actions, 'logprobs': b_logprobs,
-            'values': b_values, 'rewards': rewards, 'ends': ends,
-            'discounts': discounts, 'final_values': final_values,
-            'velocity_error': velocity_error, 'power': power,
-            'next_obs': obs, 'next_value': self._value(obs)}
+    rollout = {'obs': b_obs, 'actions': b_actions, 'logprobs': b_logprobs,
+               'values': b_values, 'rewards': rewards, 'ends': ends,
+               'discounts': discounts, 'final_values': final_values,
+               'velocity_error': velocity_error, 'power': power,
+               'next_obs': obs, 'next_value': self._value(obs)}
+    if self.lagrangian:
+      rollout['cost'] = {**cost, 'next_cost_value': self._cost_value(obs)}
+    return rollout
+
+  def _cost_value(self, obs: np.ndarray) -> np.ndarray:
+    """V_c of raw observations, as `_value` reads V."""
+    nobs = torch.from_numpy(policy.normalize_obs(obs, self.obs_rms,
+                                                 self.config))
+    with torch.no_grad():
+      return self.agent.get_cost_value(nobs).view(-1).numpy().astype(
+          np.float64)
 
   def _batch(self, obs, actions, logprobs, values, rewards, ends, discounts,
-             final_values, velocity_error, power, next_value):
-    """The update's batch (advantages, returns) and the rollout's figures."""
+             final_values, velocity_error, power, next_value, cost=None):
+    """The update's batch (advantages, returns) and the rollout's figures.
+
+    With `cost` (objective lagrangian: `_local_rollout`'s cost arrays) the
+    rewards are -P / lagrangian_power_scale instead of the task's, and the
+    batch and figures get the cost's (`_cost_batch`).
+    """
     c = self.config
+    if cost is not None:
+      rewards = lagrangian.rewards(power, c)
     raw_rewards, finished_returns = rewards, []
     rewards = np.zeros_like(raw_rewards)
     for step in range(c.num_steps):
@@ -271,7 +348,51 @@ class Trainer:
         'velocity_error': float(velocity_error.mean()),
         'power': float(power.mean()),
     }
+    if cost is not None:
+      self._cost_batch(batch, stats, ends, discounts, velocity_error, **cost)
     return batch, stats
+
+  def _cost_batch(self, batch, stats, ends, discounts, velocity_error,
+                  cost_values, final_cost_values, signed_error, targets,
+                  next_cost_value) -> None:
+    """The cost's advantages and returns, and the dual step, into `batch`
+    and `stats`: the per-step cost |v - v_t| (unscaled: the multipliers
+    weigh it against the reward, which a drifting scale would change),
+    then each target's multiplier from the |v̄ - v_t| of its episodes that
+    ended in the rollout, then each sample's multiplier, after that step."""
+    c = self.config
+    cost_advantages, cost_returns = policy.compute_gae(
+        velocity_error, cost_values, ends, discounts, final_cost_values,
+        next_cost_value, c.gamma, c.gae_lambda)
+    errors, episode_targets = [], []
+    for step in range(c.num_steps):
+      last = ends[step].astype(bool)
+      errors.extend(self._episode_errors.add(signed_error[step], last))
+      episode_targets.extend(targets[step][last])
+    target_errors = lagrangian.target_errors(
+        np.array(errors), np.array(episode_targets), self.multiplier_targets)
+    self.multipliers = lagrangian.dual_step(self.multipliers, target_errors,
+                                            c)
+    sample_multipliers = self.multipliers[lagrangian.target_index(
+        self.multiplier_targets, targets)]
+    batch.update({
+        'cost_advantages': torch.from_numpy(
+            cost_advantages.reshape(-1)).float(),
+        'cost_returns': torch.from_numpy(cost_returns.reshape(-1)).float(),
+        'cost_values': torch.from_numpy(cost_values.reshape(-1)).float(),
+        'multipliers': torch.from_numpy(sample_multipliers.reshape(-1)).float(),
+    })
+    ended = np.array(errors)
+    ended = ended[~np.isnan(ended)]
+    stats.update({
+        'lagrange_multiplier': float(self.multipliers.mean()),
+        'lagrange_multiplier_max': float(self.multipliers.max()),
+        'episode_velocity_error': (float(ended.mean()) if len(ended)
+                                   else math.nan),
+        'episode_velocity_error_max': (
+            float(np.nanmax(target_errors))
+            if not np.isnan(target_errors).all() else math.nan),
+    })
 
   def make_workers(self):
     """The run's environment copies: worker processes, or Ray actors.
@@ -344,7 +465,7 @@ class Trainer:
             'collect_s': collected - start, 'update_s': done - collected,
             'learning_rate': self.optimizer.param_groups[0]['lr'],
             **stats, **losses}
-        self.log.append({k: float(row[k]) for k in LOG_FIELDS})
+        self.log.append({k: float(row[k]) for k in self.log_fields})
         bar.update(c.batch_size)
         bar.set_postfix(ret=f"{last_episode_return(self.log):.0f}",
                         verr=f"{stats['velocity_error']:.3f}",
@@ -352,7 +473,7 @@ class Trainer:
         if out_dir is not None:
           # Snapshot first: a Ctrl-C then keeps every update in log.csv.
           unsaved = self._snapshot()
-          _append_csv(out_dir / LOG_CSV, self.log[-1])
+          _append_csv(out_dir / LOG_CSV, self.log[-1], self.log_fields)
           if (self.update % c.checkpoint_every == 0
               or self.update == c.num_updates):
             policy.save_checkpoint(out_dir / CHECKPOINT, unsaved)
@@ -384,18 +505,20 @@ def last_episode_return(log: list[dict[str, float]]) -> float:
 
 # --- Files in the run folder --------------------------------------------------
 
-def _append_csv(path: pathlib.Path, row: dict[str, float]) -> None:
+def _append_csv(path: pathlib.Path, row: dict[str, float],
+                fields: tuple[str, ...] = LOG_FIELDS) -> None:
   new = not path.exists()
   with path.open('a', newline='') as f:
-    writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+    writer = csv.DictWriter(f, fieldnames=fields)
     if new:
       writer.writeheader()
     writer.writerow(row)
 
 
-def _rewrite_csv(path: pathlib.Path, rows: list[dict[str, float]]) -> None:
+def _rewrite_csv(path: pathlib.Path, rows: list[dict[str, float]],
+                 fields: tuple[str, ...] = LOG_FIELDS) -> None:
   with fileio.atomic_path(path) as tmp, tmp.open('w', newline='') as f:
-    writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+    writer = csv.DictWriter(f, fieldnames=fields)
     writer.writeheader()
     writer.writerows(rows)
 
@@ -467,7 +590,14 @@ TENSORBOARD_TAGS = {
     'entropy': 'losses/entropy', 'old_approx_kl': 'losses/old_approx_kl',
     'approx_kl': 'losses/approx_kl', 'clipfrac': 'losses/clipfrac',
     'explained_variance': 'losses/explained_variance',
-    'action_std': 'charts/action_std'}
+    'action_std': 'charts/action_std',
+    # objective lagrangian only (LAGRANGIAN_LOG_FIELDS).
+    'lagrange_multiplier': 'charts/lagrange_multiplier',
+    'lagrange_multiplier_max': 'charts/lagrange_multiplier_max',
+    'episode_velocity_error': 'charts/episode_velocity_error',
+    'episode_velocity_error_max': 'charts/episode_velocity_error_max',
+    'cost_v_loss': 'losses/cost_value_loss',
+    'cost_explained_variance': 'losses/cost_explained_variance'}
 TENSORBOARD_DIR = 'tensorboard'
 
 
@@ -498,10 +628,11 @@ def tensorboard_writer(out_dir: pathlib.Path, purge_step: int | None = None):
 
 def log_to_tensorboard(writer, row: dict[str, float]) -> None:
   """One update's log row, at its global step (NaN figures are left out:
-  an update in which no episode ended has no return)."""
+  an update in which no episode ended has no return; so are the columns a
+  reward run's row has not)."""
   step = int(row['global_step'])
   for key, tag in TENSORBOARD_TAGS.items():
-    if not math.isnan(row[key]):
+    if key in row and not math.isnan(row[key]):
       writer.add_scalar(tag, row[key], step)
 
 
@@ -566,7 +697,7 @@ def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
                               f'({type(e).__name__}: {e}).') from e
   if state is not None:
     # Updates after the last checkpoint were lost with the process.
-    _rewrite_csv(out_dir / LOG_CSV, trainer.log)
+    _rewrite_csv(out_dir / LOG_CSV, trainer.log, trainer.log_fields)
     print(f'resuming {checkpoint} at update {trainer.update} '
           f'({trainer.global_step} steps)', file=sys.stderr)
   elif (out_dir / LOG_CSV).exists():
