@@ -66,12 +66,12 @@ def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
   Args:
     domain_name: A domain, e.g. 'snake'.
     task_name: A task of that domain, e.g. 'track_velocity'.
-    task_kwargs: Keyword arguments of the task (see `TrackVelocity` for the
-      snake domain's), a snake `preset` ('bing2019', the default, or
-      'light') and snake constants on top of it (see `SnakeConfig`); each
-      task names the ones it takes (`valid_task_kwargs`). A `random` entry
-      seeds the environment: an int, a `numpy.random.RandomState`, or None
-      for a random seed.
+    task_kwargs: Keyword arguments of the task (for the snake domain's, the
+      fields of its config, `snake_suite.tasks.config`), a snake `preset`
+      ('bing2019', the default, or 'light') and snake constants on top of
+      it (see `SnakeConfig`); each task names the ones it takes
+      (`valid_task_kwargs`). A `random` entry seeds the environment: an
+      int, a `numpy.random.RandomState`, or None for a random seed.
     environment_kwargs: Keyword arguments of `composer.Environment`.
     visualize_reward: dm_control's argument, accepted so that tools written
       against `dm_control.suite.load` (shimmy's registration, for one) call
@@ -112,7 +112,7 @@ def valid_task_kwargs(factory) -> frozenset[str] | None:
   """The task_kwargs a task factory accepts, or None if it cannot tell.
 
   A factory declares them in a `valid_task_kwargs` attribute (the snake
-  domain's do, from their task's constructor); otherwise they are its named
+  domain's do, from their task's config); otherwise they are its named
   parameters, unless it takes **kwargs, which could be anything.
   """
   declared = getattr(factory, 'valid_task_kwargs', None)

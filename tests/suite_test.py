@@ -1,5 +1,6 @@
 """Behaviour of `suite.load` and the track_velocity tasks."""
 
+import dataclasses
 import re
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from dm_control.utils import containers
 
 from snake_suite import suite
-from snake_suite.tasks import snake
+from snake_suite.tasks import config, snake
 from tests.conftest import random_policy
 
 SHORT = {'episode_steps': 8}
@@ -95,12 +96,21 @@ def test_a_task_with_other_arguments_can_be_loaded(monkeypatch):
       suite.load('other', task, task_kwargs={'target_velocity': 0.1})
 
 
-class _Gained(snake.TrackVelocity):
-  """A snake task with an argument TrackVelocity does not have."""
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _GainedConfig(config.VelocityConfig):
+  gain: float = 1.0
+  """An option TrackVelocity does not have."""
 
-  def __init__(self, gain: float = 1.0, **kwargs):
-    super().__init__(**kwargs)
-    self.gain = gain
+
+class _Gained(snake.TrackVelocity):
+  """A snake task with an argument TrackVelocity does not have: its
+  config's subclass adds the field."""
+
+  CONFIG = _GainedConfig
+
+  @property
+  def gain(self) -> float:
+    return self.config.gain
 
 
 def test_a_snake_task_factory_checks_its_own_task(monkeypatch):
@@ -332,3 +342,4 @@ def test_step_power_integrates_every_substep(env):
                              np.mean(samples, axis=0), rtol=1e-9)
   assert np.ptp(np.array(samples)[:, 0]) > 0  # Substeps do differ.
   np.testing.assert_allclose(env.physics.data.qpos, data.qpos, rtol=1e-12)
+

@@ -48,7 +48,7 @@ import collections
 import dataclasses
 import inspect
 import math
-from typing import Mapping, Sequence, Union
+from typing import Any, Mapping, Sequence
 
 import dm_env
 import mujoco
@@ -62,6 +62,23 @@ from dm_control.utils import containers
 from snake_suite.models import robot
 from snake_suite.models.arena import Floor
 from snake_suite.physics import energy, kinematics
+from snake_suite.tasks.config import (
+  CONTROL_TIMESTEP,
+  DAMAGE_MODES,
+  DEFAULT_READING,
+  ENTITY_KWARGS,
+  EPISODE_STEPS,
+  ROBUSTNESS_OPTIONS,
+  SNAKE_KWARGS,
+  TRAINING_SCHEDULE,
+  VELOCITY_READINGS,
+  JointDamage,
+  Variation,
+  VelocityConfig,
+  _check_speed,
+  check_reading,
+  parse_damaged_joints,
+)
 
 __all__ = ['SUITE', 'INSTABILITY_WARNINGS', 'CONTROL_TIMESTEP',
     'EPISODE_STEPS', 'ACTION_LIMIT', 'TRAINING_SCHEDULE', 'A1', 'A2', 'B1',
@@ -69,6 +86,7 @@ __all__ = ['SUITE', 'INSTABILITY_WARNINGS', 'CONTROL_TIMESTEP',
     'power_reward', 'snake_reward', 'TrackVelocity', 'step_substeps',
     'substep_mean_power', 'SnakeEnvironment', 'SimulationDivergedError',
     'SNAKE_KWARGS', 'task_kwargs_of', 'check_task_kwargs', 'make_environment',
+    'add_task', 'VelocityConfig',
     'track_velocity', 'track_velocity_torque', 'Variation', 'DAMAGE_MODES',
     'JointDamage', 'parse_damaged_joints', 'ROBUSTNESS_OPTIONS',
     'format_parameters', 'VELOCITY_READINGS', 'DEFAULT_READING',
@@ -81,24 +99,10 @@ INSTABILITY_WARNINGS = np.array([
     int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
     int(mujoco.mjtWarning.mjWARN_BADQACC)])
 
-CONTROL_TIMESTEP = 0.05  # s, the paper's 50 ms per step.
-EPISODE_STEPS = 1000  # control steps per episode.
 ACTION_LIMIT = robot.ACTION_LIMIT  # the paper's action range +-1.5.
-TRAINING_SCHEDULE = (0.05, 0.10, 0.15, 0.20, 0.25)  # m/s, per episode.
 A1 = 0.2  # m/s: r_v reaches 0 at |v_t - v| = a1.
 A2 = 0.2  # shape exponent of r_v.
 B1 = 0.6  # slope of r_P.
-# The velocity readings of a step (module docstring), in report order.
-VELOCITY_READINGS = ('com_progress', 'head_progress', 'authors')
-DEFAULT_READING = 'com_progress'
-
-
-def check_reading(name: str, what: str = 'reward_velocity') -> str:
-  """`name` if it is a velocity reading, else ValueError naming them."""
-  if not isinstance(name, str) or name not in VELOCITY_READINGS:
-    raise ValueError(f'{what} must be one of {list(VELOCITY_READINGS)}, got '
-                     f'{name!r}.')
-  return name
 
 # The paper's 26-value observation, in its order (Table 2): phi, dphi, v_1,
 # tau, v_t. Environments return a dict (which also holds `heading_error`);
@@ -145,171 +149,7 @@ def snake_reward(target: float, velocity: float, p_hat: float) -> float:
   return velocity_reward(target, velocity) * power_reward(p_hat)
 
 
-# --- Robustness variants: the option types and their checks ----------------
-
-# A fixed value for every episode, or a (min, max) range drawn uniformly at
-# each episode start.
-Variation = Union[float, tuple[float, float]]
-# The task options that make a robustness variant (docs/tasks.md, "Robustness
-# variants"); every task built on TrackVelocity takes them.
-ROBUSTNESS_OPTIONS = ('floor_friction', 'mass_scale', 'wheel_hinge_damping',
-                      'damaged_joints', 'initial_joint_noise',
-                      'initial_heading')
-DAMAGE_MODES = ('locked', 'weak')
-_DAMAGE_FIELDS = ('joint', 'mode', 'fraction', 'from_step')
-
-
-@dataclasses.dataclass(frozen=True)
-class JointDamage:
-  """One failed joint, from a control step on.
-
-  'locked': a seized joint. At the start of step `from_step` its range
-  becomes [q, q], q its angle then, so MuJoCo's joint-limit constraint
-  holds it there (as soft as the joint's own limit: under the reference
-  gait it strays by about 0.02 rad), and its actuator's force range
-  becomes [0, 0], so the dead servo neither pushes against the lock nor
-  counts power. A stiff servo would instead be unstable with the Euler
-  integrator at 12.5 ms, and an equality constraint would have to be added
-  to the model, changing every task's numbers.
-  'weak': its actuator's force range becomes `fraction` times the nominal
-  one (0 leaves a limp joint); the joint keeps its range.
-
-  Attributes:
-    joint: 1..n_joints, head joint 1 (the model's joint_<i>, the tables'
-      power_j<i>_w; observation index joint - 1).
-    mode: 'locked' or 'weak'.
-    fraction: For 'weak', the share of the force limit left, in [0, 1];
-      None for 'locked'.
-    from_step: The control step from which the damage holds (0: the whole
-      episode). It lasts to the episode's end; a later entry for the same
-      joint replaces it from its own step.
-  """
-
-  joint: int
-  mode: str
-  fraction: float | None = None
-  from_step: int = 0
-
-
-def parse_damaged_joints(value, n_joints: int, episode_steps: int
-                         ) -> tuple[JointDamage, ...]:
-  """Checks a `damaged_joints` argument; returns it as `JointDamage`s.
-
-  Args:
-    value: A sequence of `JointDamage` or of dicts with its fields (see
-      `TrackVelocity`); None or empty for none.
-    n_joints: Joints of the snake.
-    episode_steps: Control steps per episode; from_step must be below.
-
-  Raises:
-    ValueError: Naming damaged_joints[i] and the field at fault.
-  """
-  if value is None:
-    return ()
-  if isinstance(value, (Mapping, JointDamage, str)) or not isinstance(
-      value, Sequence):
-    raise ValueError(f'damaged_joints must be a sequence of dicts or '
-                     f'JointDamage, got {value!r}.')
-  parsed = []
-  for k, entry in enumerate(value):
-    where = f'damaged_joints[{k}]'
-    if isinstance(entry, JointDamage):
-      entry = dataclasses.asdict(entry)
-    if not isinstance(entry, Mapping):
-      raise ValueError(f'{where} must be a dict with keys '
-                       f'{list(_DAMAGE_FIELDS)}, got {entry!r}.')
-    unknown = set(entry) - set(_DAMAGE_FIELDS)
-    if unknown:
-      raise ValueError(f'{where} has unknown keys {sorted(unknown)}; valid: '
-                       f'{list(_DAMAGE_FIELDS)}.')
-    joint = entry.get('joint')
-    if not _is_integer(joint) or not 1 <= joint <= n_joints:
-      raise ValueError(f'{where}: joint must be an integer in 1..{n_joints} '
-                       f'(head joint 1), got {joint!r}.')
-    mode = entry.get('mode')
-    if mode not in DAMAGE_MODES:
-      raise ValueError(f'{where}: mode must be one of {list(DAMAGE_MODES)}, '
-                       f'got {mode!r}.')
-    fraction = entry.get('fraction')
-    if mode == 'weak':
-      if not _is_real(fraction) or not 0 <= fraction <= 1:
-        raise ValueError(f'{where}: fraction must be a number in [0, 1] for '
-                         f"mode 'weak', got {fraction!r}.")
-      fraction = float(fraction)
-    elif fraction is not None:
-      raise ValueError(f"{where}: fraction is for mode 'weak', not "
-                       f'{mode!r}; got {fraction!r}.')
-    from_step = entry.get('from_step', 0)
-    if not _is_integer(from_step) or not 0 <= from_step < episode_steps:
-      raise ValueError(f'{where}: from_step must be an integer in [0, '
-                       f'{episode_steps}) (episode_steps), got '
-                       f'{from_step!r}.')
-    parsed.append(JointDamage(int(joint), mode, fraction, int(from_step)))
-  seen = set()
-  for k, damage in enumerate(parsed):
-    key = (damage.joint, damage.from_step)
-    if key in seen:
-      raise ValueError(f'damaged_joints[{k}]: joint {damage.joint} already '
-                       f'has damage from step {damage.from_step}.')
-    seen.add(key)
-  return tuple(parsed)
-
-
-def _is_integer(value) -> bool:
-  return isinstance(value, (int, np.integer)) and not isinstance(
-      value, (bool, np.bool_))
-
-
-def _is_real(value) -> bool:
-  """A finite real number (bool excluded)."""
-  return (isinstance(value, (int, float, np.integer, np.floating))
-          and not isinstance(value, (bool, np.bool_))
-          and bool(np.isfinite(value)))
-
-
-def _check_variation(name: str, value, *, positive: bool = False,
-                     signed: bool = False, bound: float | None = None
-                     ) -> float | tuple[float, float] | None:
-  """Checks a `Variation` option: None, a number or a (min, max) pair.
-
-  Args:
-    name: The argument, for the messages.
-    value: What was passed.
-    positive: Values must be > 0 (else >= 0).
-    signed: Values may be negative (angles).
-    bound: A pair's values must lie in [-bound, bound] (the joint range).
-
-  Returns:
-    None, a float, or a (min, max) tuple of floats.
-
-  Raises:
-    ValueError: Naming `name`: not a number or pair, NaN or infinite,
-      negative, min > max, or outside the bound.
-  """
-  if value is None:
-    return None
-  pair = isinstance(value, (tuple, list, np.ndarray))
-  values = tuple(value) if pair else (value,)
-  if pair and len(values) != 2:
-    raise ValueError(f'{name} must be a number or a (min, max) pair, got '
-                     f'{value!r}.')
-  for v in values:
-    if not _is_real(v):
-      raise ValueError(f'{name} must hold finite numbers, got {value!r}.')
-    if not signed and (v < 0 or (positive and v == 0)):
-      bound_text = '> 0' if positive else '>= 0'
-      raise ValueError(f'{name} must be {bound_text}, got {value!r}.')
-  values = tuple(float(v) for v in values)
-  if not pair:
-    return values[0]
-  if values[0] > values[1]:
-    raise ValueError(f'{name} must be (min, max) with min <= max, got '
-                     f'{value!r}.')
-  if bound is not None and max(abs(v) for v in values) > bound:
-    raise ValueError(f'{name} must lie within the joint range +-{bound:.4f} '
-                     f'rad, got {value!r}.')
-  return values
-
+# --- Robustness variants (`VelocityConfig`'s options) ----------------------
 
 def _draw(variation: float | tuple[float, float], random_state) -> float:
   """A fixed value as it is; a range drawn uniformly."""
@@ -405,173 +245,62 @@ class TrackVelocity(composer.Task):
   """
 
   STEPS_ON_CORE = True
+  # The config this task takes; a subclass with options of its own sets a
+  # subclass of it (its fields are then the subclass's kwargs).
+  CONFIG: type[VelocityConfig] = VelocityConfig
+  # What a task builds when given no snake or arena: the wheel-less task
+  # builds the snake without wheels on an elliptic friction cone.
+  _SNAKE_DEFAULTS: Mapping[str, Any] = {}
+  _FLOOR_CONE = 'pyramidal'
 
-  def __init__(self,
-               snake: robot.Snake | None = None,
-               arena: Floor | None = None,
-               target_velocity: float | None = None,
-               schedule: Sequence[float] = TRAINING_SCHEDULE,
-               schedule_mode: str = 'cycle',
-               episode_steps: int = EPISODE_STEPS,
-               physics_timestep: float | None = None,
-               control_timestep: float = CONTROL_TIMESTEP,
-               phi_dot_max: float | None = None,
-               power_scale_w: float | None = None,
-               warmup_episodes: int = 0,
-               warmup_velocity: float = 0.1,
-               floor_friction: Variation | None = None,
-               mass_scale: Variation | None = None,
-               wheel_hinge_damping: Variation | None = None,
-               damaged_joints: Sequence[Mapping | JointDamage] = (),
-               initial_joint_noise: Variation | None = None,
-               initial_heading: Variation | None = None,
-               reward_velocity: str = DEFAULT_READING):
+  def __init__(self, config: VelocityConfig | None = None, *,
+               snake: robot.Snake | None = None, arena: Floor | None = None,
+               **kwargs):
     """Builds the task.
 
-    The last six arguments are the robustness variants (docs/tasks.md,
-    "Robustness variants"): options of every task built on this one, all
-    off by default, when the task's numbers are exactly those without them.
-    A `Variation` is a number (a fixed value for every episode) or a
-    (min, max) pair drawn uniformly at each episode start with the
-    environment's random state, so a seed repeats its draws. The draws come
-    after the schedule's, in the order floor_friction, mass_scale,
-    wheel_hinge_damping, initial_joint_noise, initial_heading; each episode
-    sets its values from the model's nominal ones, so draws never compound.
-    `episode_parameters` holds the current episode's values.
-
     Args:
-      snake: The robot; a default `Snake()` (the authors' robot) if None.
-      arena: The floor; a default `Floor` at `physics_timestep` if None.
-      target_velocity: Fixed target speed v_t in m/s, or None to take it from
-        `schedule` each episode.
-      schedule: Target speeds an episode draws from when `target_velocity` is
-        None (the paper's training schedule by default).
-      schedule_mode: 'cycle' (the paper: iterate over the schedule, one value
-        per episode) or 'random' (uniform draw with the task's random state).
-      episode_steps: Control steps per episode (fixed length, no early end).
-      physics_timestep: MuJoCo timestep in s, dividing control_timestep;
-        None takes the snake config's (12.5 ms for the authors' robot).
-      control_timestep: Duration of one agent step in s.
-      phi_dot_max: Joint speed normalising P_hat, rad/s; None takes the
-        snake config's (25 rad/s, the authors' normaliser).
-      power_scale_w: A training option, not the paper's reward: the power
-        term of the reward uses P / power_scale_w (capped at 1) instead of
-        P_hat. On the authors' robot P_hat = P / 4000 W, so r_P moves by
-        under 1 % over the gaits' 5-100 W and barely shapes a policy; a
-        scale near the gaits' power makes it act. None (default) is the
-        paper's reward. Reported P_hat and every metric are unchanged.
-      warmup_episodes: The task's first this many episodes (counted from
-        its construction) use `warmup_velocity` instead of their own target;
-        the later ones take `target_velocity`, or the schedule from its
-        first value (in 'cycle' mode). The paper's PPO protocol: 100
-        episodes at 0.10 m/s. 0 (default): no warm-up.
-      warmup_velocity: Target speed of the warm-up episodes, m/s.
-      floor_friction: Sliding friction coefficient of the wheel-floor
-        contacts, in place of the wheels' nominal one (1.25 on the authors'
-        robot). It is written into the wheel geoms: their priority 1 makes
-        a contact take the wheel's friction whatever the floor's (MuJoCo
-        would otherwise take the larger of the two, and a floor below 1.25
-        would change nothing). The chassis-floor contacts, which occur only
-        if the snake tips over, keep theirs. >= 0.
-      mass_scale: Factor on the mass and inertia of every body of the snake
-        (modules and wheels): the same robot built with `density` times the
-        factor. The model's derived constants (subtree masses, the
-        constraint solver's inverse weights) are recomputed with
-        `mj_setConst`. > 0.
-      wheel_hinge_damping: Damping of the passive wheel hinges, N m s/rad,
-        in place of the snake's `wheel_damping` (0.2 on the authors' robot;
-        a different name because `wheel_damping` is the snake constant the
-        model is built with). >= 0.
-      damaged_joints: Joints that fail: a sequence of `JointDamage` or of
-        dicts with its fields, {'joint': 1..n_joints (head joint 1, as the
-        model's joint_<i>), 'mode': 'locked' or 'weak', 'fraction': for
-        'weak', the share of the force limit left, in [0, 1], 'from_step':
-        the control step from which it holds, default 0 (the whole
-        episode)}. See `JointDamage` for what each mode does.
-      initial_joint_noise: Perturbs the initial joint angles: a number is
-        the standard deviation (rad) of a normal draw per joint, clipped to
-        the joint range; a (min, max) pair a uniform draw per joint within
-        the joint range. None (default): a straight snake.
-      initial_heading: Initial yaw of the snake about its head tip, rad: a
-        number (fixed) or a (min, max) pair (uniform). None (default):
-        heading +x.
-      reward_velocity: The velocity reading the reward compares with v_t
-        (`VELOCITY_READINGS`): 'com_progress' (default, the suite's task),
-        or 'authors' to train on the paper's scale, as the authors did
-        (module docstring). Reported figures are unchanged.
+      config: The task's parameters (a `CONFIG`); None takes the defaults.
+      snake: The robot; None builds the authors' (with `_SNAKE_DEFAULTS`).
+      arena: The floor; None builds a `Floor` at the physics timestep.
+      **kwargs: Fields of `CONFIG`, over `config`'s values (e.g.
+        `TrackVelocity(target_velocity=0.1)`).
 
     Raises:
-      ValueError: For any invalid argument, naming it.
+      ValueError: An unknown keyword (listing the valid ones) or an invalid
+        value, named.
     """
-    if target_velocity is not None:
-      _check_speed('target_velocity', target_velocity)
-    schedule = tuple(float(v) for v in schedule)
-    if not schedule:
-      raise ValueError('schedule must hold at least one target velocity.')
-    for v in schedule:
-      _check_speed('schedule entry', v)
-    if schedule_mode not in ('cycle', 'random'):
-      raise ValueError(
-          f"schedule_mode must be 'cycle' or 'random', got {schedule_mode!r}.")
-    if not isinstance(episode_steps, (int, np.integer)) or episode_steps < 1:
-      raise ValueError(f'episode_steps must be an integer >= 1, got '
-                       f'{episode_steps!r}.')
-    if (not isinstance(warmup_episodes, (int, np.integer))
-        or isinstance(warmup_episodes, (bool, np.bool_))
-        or warmup_episodes < 0):
-      raise ValueError(f'warmup_episodes must be an integer >= 0, got '
-                       f'{warmup_episodes!r}.')
-    _check_speed('warmup_velocity', warmup_velocity)
-
-    self._snake = snake or robot.Snake()
+    self._snake = snake or robot.Snake(**self._SNAKE_DEFAULTS)
     cfg = self._snake.config
-    if physics_timestep is None:
-      physics_timestep = cfg.physics_timestep
-    if phi_dot_max is None:
-      phi_dot_max = cfg.phi_dot_max
-    if not (isinstance(phi_dot_max, (int, float, np.number))
-            and np.isfinite(phi_dot_max) and phi_dot_max > 0):
-      raise ValueError(f'phi_dot_max must be > 0, got {phi_dot_max!r}.')
-    self._arena = arena or Floor(timestep=physics_timestep)
+    self._config = config = _config_of(self, config, kwargs, cfg)
+    self._arena = arena or Floor(timestep=config.physics_timestep,
+                                 cone=self._FLOOR_CONE)
     frame = self._arena.attach(self._snake)
     # The authors' root: free in the plane, may pitch and roll, with the
     # armature and frictionloss every joint of their model has.
     root_joint = frame.add('joint', type='free', name='root',
                            armature=cfg.joint_armature,
                            frictionloss=cfg.joint_frictionloss)
-    self._fixed_target = target_velocity
-    self._schedule = schedule
-    self._schedule_mode = schedule_mode
-    self._episode_steps = int(episode_steps)
-    self._phi_dot_max = float(phi_dot_max)
-    if power_scale_w is not None and not (
-        isinstance(power_scale_w, (int, float, np.number))
-        and np.isfinite(power_scale_w) and power_scale_w > 0):
-      raise ValueError(f'power_scale_w must be None or > 0, got '
-                       f'{power_scale_w!r}.')
-    self._power_scale_w = (None if power_scale_w is None
-                           else float(power_scale_w))
-    self._warmup_episodes = int(warmup_episodes)
-    self._warmup_velocity = float(warmup_velocity)
+    # What the per-step code reads, as plain attributes; the schedule's too,
+    # which a checkpoint (`agents.ppo.workers.env_state`) saves and restores
+    # with the episode count, so that a resumed copy goes on with its own.
+    self._fixed_target = config.target_velocity
+    self._schedule = config.schedule
+    self._schedule_mode = config.schedule_mode
+    self._warmup_episodes = config.warmup_episodes
+    self._warmup_velocity = config.warmup_velocity
+    self._episode_steps = config.episode_steps
+    self._phi_dot_max = config.phi_dot_max
+    self._power_scale_w = config.power_scale_w
+    self._reward_velocity = config.reward_velocity
     self._episode = 0
     if self._warmup_episodes:
       self._target = self._warmup_velocity
     else:
-      self._target = float(target_velocity if target_velocity is not None
-                           else schedule[0])
-
-    if (isinstance(control_timestep, (bool, np.bool_))
-        or not isinstance(control_timestep, (int, float, np.number))
-        or not math.isfinite(control_timestep)
-        or control_timestep < physics_timestep):
-      # composer would accept it and the first step fail with an unrelated
-      # "min() arg is an empty sequence".
-      raise ValueError(f'control_timestep must be a finite number >= '
-                       f'physics_timestep ({physics_timestep} s), got '
-                       f'{control_timestep!r}.')
-    self.set_timesteps(control_timestep=control_timestep,
-                       physics_timestep=physics_timestep)
-    self._arena.mjcf_model.option.timestep = physics_timestep
+      self._target = (self._schedule[0] if self._fixed_target is None
+                      else self._fixed_target)
+    self.set_timesteps(control_timestep=config.control_timestep,
+                       physics_timestep=config.physics_timestep)
+    self._arena.mjcf_model.option.timestep = config.physics_timestep
 
     for obs in self._snake.observables.proprioception:
       obs.enabled = True
@@ -589,27 +318,19 @@ class TrackVelocity(composer.Task):
     self._p_hat_per_watt = float(energy.normalised_power(
         1.0, self._n_joints, self._torque_limit, self._phi_dot_max))
     self._root_joint = root_joint
-    self._floor_friction = _check_variation('floor_friction', floor_friction)
-    self._mass_scale = _check_variation('mass_scale', mass_scale,
-                                        positive=True)
-    self._wheel_hinge_damping = _check_variation('wheel_hinge_damping',
-                                                 wheel_hinge_damping)
-    self._damaged_joints = parse_damaged_joints(
-        damaged_joints, self._n_joints, self._episode_steps)
     # Damage that starts mid-episode, by step; before_step applies it.
-    self._damage_steps = frozenset(d.from_step for d in self._damaged_joints
+    self._damage_steps = frozenset(d.from_step for d in config.damaged_joints
                                    if d.from_step > 0)
-    self._initial_joint_noise = _check_variation(
-        'initial_joint_noise', initial_joint_noise, signed=True,
-        bound=cfg.joint_range)
-    self._initial_heading = _check_variation('initial_heading',
-                                             initial_heading, signed=True)
     self._episode_parameters: dict[str, object] = {}
     self._nominal: _Nominal | None = None
-    self._reward_velocity = check_reading(reward_velocity)
     self._reset_step_state()
 
   # --- Properties researchers read ----------------------------------------
+
+  @property
+  def config(self) -> VelocityConfig:
+    """The task's parameters as resolved (the snake's defaults filled in)."""
+    return self._config
 
   @property
   def root_entity(self):
@@ -766,19 +487,12 @@ class TrackVelocity(composer.Task):
   @property
   def damaged_joints(self) -> tuple[JointDamage, ...]:
     """The joint failures of every episode, in the order given."""
-    return self._damaged_joints
+    return self._config.damaged_joints
 
   @property
   def robustness_options(self) -> dict[str, object]:
-    """The robustness options given (not None / empty), as passed."""
-    options = {
-        'floor_friction': self._floor_friction,
-        'mass_scale': self._mass_scale,
-        'wheel_hinge_damping': self._wheel_hinge_damping,
-        'damaged_joints': self._damaged_joints or None,
-        'initial_joint_noise': self._initial_joint_noise,
-        'initial_heading': self._initial_heading}
-    return {k: v for k, v in options.items() if v is not None}
+    """The robustness options given (not None / empty), as checked."""
+    return self._config.robustness_options
 
   def _has_robustness_options(self) -> bool:
     return bool(self.robustness_options)
@@ -796,20 +510,21 @@ class TrackVelocity(composer.Task):
   def _initialize_variants(self, physics, random_state) -> None:
     """Sets the episode's physics and initial state from the options.
 
-    Draws in a fixed order (that of `__init__`'s arguments) with the
+    Draws in a fixed order (that of `VelocityConfig`'s fields) with the
     environment's random state; only ranges and the initial-state options
     draw. Every value is written from the nominal model's, so episodes
     never compound.
     """
     nominal = self._nominal_of(physics)
     model, data = physics.model, physics.data
+    config = self._config
     parameters: dict[str, object] = {}
-    if self._floor_friction is not None:
-      mu = _draw(self._floor_friction, random_state)
+    if config.floor_friction is not None:
+      mu = _draw(config.floor_friction, random_state)
       model.geom_friction[nominal.wheel_geoms, 0] = mu
       parameters['floor_friction'] = mu
-    if self._mass_scale is not None:
-      scale = _draw(self._mass_scale, random_state)
+    if config.mass_scale is not None:
+      scale = _draw(config.mass_scale, random_state)
       model.body_mass[nominal.bodies] = nominal.body_mass * scale
       model.body_inertia[nominal.bodies] = nominal.body_inertia * scale
       # Subtree masses, inverse weights and mean inertia follow the masses;
@@ -826,12 +541,12 @@ class TrackVelocity(composer.Task):
       if self._snake.wheel_joints:  # none on the wheel-less snake.
         physics.bind(self._snake.wheel_joints).qpos = 0.0
       parameters['mass_scale'] = scale
-    if self._wheel_hinge_damping is not None:
-      damping = _draw(self._wheel_hinge_damping, random_state)
+    if config.wheel_hinge_damping is not None:
+      damping = _draw(config.wheel_hinge_damping, random_state)
       model.dof_damping[nominal.wheel_dofs] = damping
       parameters['wheel_hinge_damping'] = damping
-    if self._initial_joint_noise is not None:
-      noise = self._initial_joint_noise
+    if config.initial_joint_noise is not None:
+      noise = config.initial_joint_noise
       if isinstance(noise, tuple):
         angles = random_state.uniform(noise[0], noise[1], self._n_joints)
       else:
@@ -840,12 +555,12 @@ class TrackVelocity(composer.Task):
                          -limit, limit)
       data.qpos[nominal.joint_qpos] = angles
       parameters['initial_joint_angles'] = tuple(float(a) for a in angles)
-    if self._initial_heading is not None:
-      yaw = _draw(self._initial_heading, random_state)
+    if config.initial_heading is not None:
+      yaw = _draw(config.initial_heading, random_state)
       data.qpos[nominal.root_quat] = (math.cos(yaw / 2), 0.0, 0.0,
                                       math.sin(yaw / 2))
       parameters['initial_heading'] = yaw
-    if self._damaged_joints:
+    if config.damaged_joints:
       model.jnt_range[nominal.joints] = nominal.jnt_range
       model.actuator_forcerange[nominal.actuators] = nominal.forcerange
       self.apply_damage(physics, 0)
@@ -861,7 +576,7 @@ class TrackVelocity(composer.Task):
     physics runs: `before_step` and the core call it)."""
     nominal = self._nominal_of(physics)
     model, data = physics.model, physics.data
-    for damage in self._damaged_joints:
+    for damage in self._config.damaged_joints:
       if damage.from_step != step:
         continue
       i = damage.joint - 1
@@ -882,7 +597,7 @@ class TrackVelocity(composer.Task):
     fixed `target_velocity` holds (a `set_target_velocity` carries over
     into the next episodes), or the schedule picks one per episode, in
     'cycle' mode from its first value on. Then the robustness options
-    draw their values (see `__init__`) and damage from step 0 sets in.
+    draw their values (see `VelocityConfig`) and damage from step 0 sets in.
     """
     warmup = self._warmup_episodes
     if self._episode < warmup:
@@ -1139,12 +854,6 @@ def _as_real_action(action, n_joints: int) -> np.ndarray:
         f'action has non-finite entries at indices {np.flatnonzero(bad)}: '
         f'{action[bad]}; the environment state is unchanged.')
   return action
-
-
-def _check_speed(name: str, value) -> None:
-  if not isinstance(value, (int, float, np.floating, np.integer)) or not (
-      np.isfinite(value)) or value < 0:
-    raise ValueError(f'{name} must be a finite speed >= 0 m/s, got {value!r}.')
 
 
 def instability_time(start: float, time: float, integrations: int,
@@ -1431,27 +1140,36 @@ def _diverged_error(detail: str, task=None) -> SimulationDivergedError:
       'stiffness, or extreme snake parameters.')
 
 
-SNAKE_KWARGS = frozenset(robot.SnakeConfig.field_names()) | {'preset'}
+def _config_of(task: TrackVelocity, config: VelocityConfig | None,
+               kwargs: Mapping[str, Any],
+               snake_config: robot.SnakeConfig) -> VelocityConfig:
+  """`task`'s config: `config` (or the defaults) with `kwargs` over it,
+  checked once, on `snake_config`.
 
-
-def task_kwargs_of(task_class) -> frozenset[str]:
-  """The task_kwargs a factory building `task_class` accepts.
-
-  The task's constructor arguments plus the snake constants that
-  `make_environment` turns into its `snake`. A constructor taking **kwargs
-  is taken to hand them to its base class's (`super().__init__(**kwargs)`),
-  whose arguments count too.
+  Raises:
+    ValueError: A key that is not a field, listing the fields (and the
+      entities the constructor takes), or an invalid value.
   """
-  names = set()
-  for cls in task_class.__mro__:
-    if '__init__' not in vars(cls):
-      continue
-    parameters = inspect.signature(vars(cls)['__init__']).parameters.values()
-    names.update(p.name for p in parameters
-                 if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
-    if not any(p.kind is p.VAR_KEYWORD for p in parameters):
-      break
-  return frozenset(names - {'self'}) | SNAKE_KWARGS
+  config_class = task.CONFIG
+  unknown = set(kwargs) - config_class.names()
+  if unknown:
+    raise ValueError(f'Unknown task_kwargs {sorted(unknown)} of '
+                     f'{type(task).__name__}; valid: '
+                     f'{sorted(config_class.names() | ENTITY_KWARGS)}; '
+                     'snake constants build its snake (robot.Snake).')
+  if config is None:
+    return config_class(**kwargs, snake_config=snake_config)
+  if not isinstance(config, config_class):
+    raise ValueError(f'{type(task).__name__} takes a {config_class.__name__}, '
+                     f'got {config!r}.')
+  return dataclasses.replace(config, **kwargs, snake_config=snake_config)
+
+
+def task_kwargs_of(task_class: type[TrackVelocity]) -> frozenset[str]:
+  """The task_kwargs a factory building `task_class` accepts: its config's
+  fields, the snake constants that `make_environment` turns into its
+  `snake`, and the `snake` and `arena` themselves."""
+  return task_class.CONFIG.names() | SNAKE_KWARGS | ENTITY_KWARGS
 
 
 def check_task_kwargs(task_class, task_kwargs) -> None:
@@ -1472,15 +1190,15 @@ def make_environment(task_class, random=None, environment_kwargs=None,
   """A `SnakeEnvironment` of `task_class(**task_kwargs)`: a factory's body.
 
   Every snake task factory builds its environment here, so each checks the
-  task_kwargs against its own task (a subclass with other arguments
-  included) and takes a preset and snake constants on top of them.
+  task_kwargs against its own task's config and takes a preset and snake
+  constants on top of them.
 
   Args:
     task_class: `TrackVelocity` or a subclass.
     random: Seed or `numpy.random.RandomState` of the environment.
     environment_kwargs: Arguments of `composer.Environment`.
-    task_kwargs: Arguments of the task, a snake `preset` and snake
-      constants (see `SnakeConfig`).
+    task_kwargs: Fields of the task's config, a snake `preset` and snake
+      constants (see `SnakeConfig`), or the `snake` and `arena`.
 
   Raises:
     ValueError: An unknown key, or an invalid value, named.
@@ -1489,51 +1207,70 @@ def make_environment(task_class, random=None, environment_kwargs=None,
   check_task_kwargs(task_class, task_kwargs)
   environment_kwargs = dict(environment_kwargs or {})
   environment_kwargs.setdefault('strip_singleton_obs_buffer_dim', True)
-  task = task_class(**_split_snake_kwargs(task_kwargs))
+  task = task_class(**_split_snake_kwargs(task_class, task_kwargs))
   return SnakeEnvironment(task, random_state=random, **environment_kwargs)
 
 
-def _builds(task_class):
-  """Declares the task a factory builds, so `suite.load` checks its kwargs.
-
-  `suite.load` reads the factory's `valid_task_kwargs` and names unknown
-  keys before calling it.
-  """
-  def decorate(factory):
-    factory.valid_task_kwargs = task_kwargs_of(task_class)
-    return factory
-  return decorate
-
-
-@SUITE.add('benchmarking')
-@_builds(TrackVelocity)
-def track_velocity(random=None, environment_kwargs=None, **task_kwargs):
-  """The paper's task: track v_t (schedule 0.05-0.25 m/s) efficiently."""
-  return make_environment(TrackVelocity, random, environment_kwargs,
-                          task_kwargs)
-
-
-@SUITE.add('benchmarking')
-@_builds(TrackVelocity)
-def track_velocity_torque(random=None, environment_kwargs=None, **task_kwargs):
-  """The same task driven by torque motors instead of servos."""
-  task_kwargs = dict(task_kwargs)
-  task_kwargs.setdefault('actuator', 'torque')
-  return make_environment(TrackVelocity, random, environment_kwargs,
-                          task_kwargs)
-
-
-def _split_snake_kwargs(task_kwargs: dict) -> dict:
-  """Lets task_kwargs carry a preset and snake constants on top of it.
-
-  E.g. {'preset': 'light', 'wheel_damping': 0.002}.
-  """
-  snake_fields = SNAKE_KWARGS
-  snake_kwargs = {k: v for k, v in task_kwargs.items() if k in snake_fields}
-  rest = {k: v for k, v in task_kwargs.items() if k not in snake_fields}
+def _split_snake_kwargs(task_class, task_kwargs: dict) -> dict:
+  """Lets task_kwargs carry a preset and snake constants on top of it,
+  e.g. {'preset': 'light', 'wheel_damping': 0.002}, which build its snake
+  (over the task's `_SNAKE_DEFAULTS`)."""
+  snake_kwargs = {k: v for k, v in task_kwargs.items() if k in SNAKE_KWARGS}
+  rest = {k: v for k, v in task_kwargs.items() if k not in SNAKE_KWARGS}
   if snake_kwargs:
     if 'snake' in rest:
       raise ValueError('Pass either a snake or snake constants '
                        f'{sorted(snake_kwargs)}, not both.')
-    rest['snake'] = robot.Snake(**snake_kwargs)
+    rest['snake'] = robot.Snake(**{**task_class._SNAKE_DEFAULTS,
+                                   **snake_kwargs})
   return rest
+
+
+def add_task(tasks: containers.TaggedTasks, name: str,
+             task_class: type[TrackVelocity], about: str, *tags: str,
+             defaults: Mapping[str, Any] | None = None,
+             fixed: Mapping[str, Any] | None = None):
+  """Registers a task of `task_class` in `tasks`: every snake task's path.
+
+  The factory builds its environment with `make_environment` and declares
+  its `valid_task_kwargs` (`task_kwargs_of`, less `fixed`), so `suite.load`
+  and `TaskSpec` name an unknown key before any model is built.
+
+  Args:
+    tasks: The domain's `TaggedTasks` (`SUITE` for the package's tasks;
+      a user's own, then `suite.register_domain`).
+    name: The task's name, and its factory's.
+    task_class: `TrackVelocity` or a subclass.
+    about: The factory's docstring; its first line is the task table's.
+    *tags: Tags of the task (e.g. 'benchmarking').
+    defaults: task_kwargs the task sets unless they are given.
+    fixed: task_kwargs the task always sets (and takes from no one).
+
+  Returns:
+    The factory.
+  """
+  defaults, fixed = dict(defaults or {}), dict(fixed or {})
+
+  def factory(random=None, environment_kwargs=None, **task_kwargs):
+    if fixed.keys() & task_kwargs.keys():
+      given = ', '.join(f'{k}={v!r}' for k, v in fixed.items())
+      raise ValueError(f'{name} fixes {given}; build {task_class.__name__}'
+                       f'({", ".join(fixed)}=...) for another.')
+    return make_environment(task_class, random, environment_kwargs,
+                            {**defaults, **task_kwargs, **fixed})
+
+  factory.__name__ = factory.__qualname__ = name
+  factory.__module__ = task_class.__module__
+  factory.__doc__ = about
+  factory.valid_task_kwargs = task_kwargs_of(task_class) - fixed.keys()
+  return tasks.add(*tags)(factory)
+
+
+track_velocity = add_task(
+    SUITE, 'track_velocity', TrackVelocity,
+    "The paper's task: track v_t (schedule 0.05-0.25 m/s) efficiently.",
+    'benchmarking')
+track_velocity_torque = add_task(
+    SUITE, 'track_velocity_torque', TrackVelocity,
+    'The same task driven by torque motors instead of servos.',
+    'benchmarking', defaults={'actuator': 'torque'})

@@ -45,6 +45,15 @@ from dm_control.composer.observation import observable
 
 from snake_suite.physics import kinematics
 from snake_suite.tasks import snake
+from snake_suite.tasks.config import (
+  MAX_DISTANCE,
+  MIN_DISTANCE,
+  REWARD_MODES,
+  SET_DISTANCE,
+  TARGET_SPEED,
+  TRACKS,
+  TrackingConfig,
+)
 
 __all__ = ['TRACKS', 'SET_DISTANCE', 'MIN_DISTANCE', 'MAX_DISTANCE',
     'DISTANCE_RANGE', 'TARGET_SPEED', 'REWARD_MODES', 'TRACK_SPACING',
@@ -59,16 +68,11 @@ __all__ = ['TRACKS', 'SET_DISTANCE', 'MIN_DISTANCE', 'MAX_DISTANCE',
     'follow_line', 'follow_wave', 'follow_zigzag', 'follow_circle',
     'follow_random']
 
-TRACKS = ('line', 'wave', 'zigzag', 'circle', 'random')
-
-# --- The target's motion and the reward (TG's constructor; ENV) -------------
-SET_DISTANCE = 4.0  # m: ENV `target_distance` ("final"), also TG's default.
-MIN_DISTANCE = 2.0  # m: TG `target_dist_min`; a closer target jumps ahead.
-MAX_DISTANCE = 6.0  # m: TG `target_dist_max`; a farther target waits.
+# --- The target's motion and the reward (TG's constructor; ENV): the
+# tracks, distances, speed and reward modes are `TrackingConfig`'s defaults,
+# in `snake_suite.tasks.config`.
 # m: ENV `distance_range` = (max - min) / 2, the reward's width.
 DISTANCE_RANGE = (MAX_DISTANCE - MIN_DISTANCE) / 2
-TARGET_SPEED = 0.3  # m/s: TG `target_v`, the target's speed along the track.
-REWARD_MODES = ('distance', 'authors')
 
 # --- Track shapes. Every track starts at the origin heading +x. -------------
 TRACK_SPACING = 0.02  # m between track samples (ours: 1/3 of a 6 cm step).
@@ -426,73 +430,33 @@ class TrackTarget(snake.TrackVelocity):
   this task's target (`target_position`).
   """
 
-  def __init__(self, track: str = 'line',
-               set_distance: float = SET_DISTANCE,
-               min_distance: float = MIN_DISTANCE,
-               max_distance: float = MAX_DISTANCE,
-               target_velocity: float | None = TARGET_SPEED,
-               reward_mode: str = 'distance',
-               head_camera: bool = False,
-               **kwargs):
+  CONFIG = TrackingConfig
+
+  def __init__(self, config: TrackingConfig | None = None, **kwargs):
     """Builds the task.
 
     Args:
-      track: One of `TRACKS`. 'random' draws a new track every episode
-        with the environment's random state (seeded by `random`).
-      set_distance: d*, the head-to-target distance the reward asks for, m.
-      min_distance: A target closer than this jumps ahead to it, m.
-      max_distance: A target farther than this waits, m.
-      target_velocity: The target's speed along the track, m/s (0.3, the
-        authors'); None takes it from `schedule` per episode, as the
-        velocity task does; `set_target_velocity` changes it mid-episode.
-      reward_mode: 'distance' (default, in [0, 1]) or 'authors'.
-      head_camera: Add the `head_camera` observation (renders offscreen).
-      **kwargs: `TrackVelocity`'s other arguments (`episode_steps`,
-        `schedule`, `snake`, ...).
+      config: The task's parameters; None takes the defaults.
+      **kwargs: Fields of `TrackingConfig` over `config`'s, and
+        `TrackVelocity`'s `snake` and `arena`.
 
     Raises:
-      ValueError: An unknown track or reward mode, or distances that are
-        not 0 < min_distance <= set_distance <= max_distance with
-        min_distance < max_distance, named.
+      ValueError: An invalid argument, named (`TrackingConfig`).
       HeadCameraUnavailableError: head_camera=True where MuJoCo cannot
         render offscreen.
     """
-    if track not in TRACKS:
-      raise ValueError(f'Unknown track {track!r}; valid tracks: '
-                       f'{list(TRACKS)}.')
-    for name, value in (('set_distance', set_distance),
-                        ('min_distance', min_distance),
-                        ('max_distance', max_distance)):
-      if not (isinstance(value, (int, float, np.integer, np.floating))
-              and not isinstance(value, bool) and np.isfinite(value)
-              and value > 0):
-        raise ValueError(f'{name} must be a finite distance > 0 m, got '
-                         f'{value!r}.')
-    if not min_distance <= set_distance <= max_distance or (
-        min_distance == max_distance):
-      raise ValueError(
-          f'need min_distance <= set_distance <= max_distance and '
-          f'min_distance < max_distance, got '
-          f'min_distance={min_distance!r}, set_distance={set_distance!r}, '
-          f'max_distance={max_distance!r}.')
-    if reward_mode not in REWARD_MODES:
-      raise ValueError(f'reward_mode must be one of {list(REWARD_MODES)}, '
-                       f'got {reward_mode!r}.')
-    if not isinstance(head_camera, (bool, np.bool_)):
-      raise ValueError(f'head_camera must be True or False, got '
-                       f'{head_camera!r}.')
-    if head_camera:
+    super().__init__(config, **kwargs)
+    config = self.config
+    if config.head_camera:
       _require_rendering()
-    super().__init__(target_velocity=target_velocity, **kwargs)
-
-    self._track_name = track
-    self._set_distance = float(set_distance)
-    self._min_distance = float(min_distance)
-    self._max_distance = float(max_distance)
+    self._track_name = track = config.track
+    self._set_distance = config.set_distance
+    self._min_distance = config.min_distance
+    self._max_distance = config.max_distance
     self._reward_width = (self._max_distance - self._min_distance) / 2
-    self._reward_mode = reward_mode
-    speeds = [target_velocity] if target_velocity is not None else list(
-        kwargs.get('schedule', snake.TRAINING_SCHEDULE))
+    self._reward_mode = config.reward_mode
+    speeds = ([config.target_velocity] if config.target_velocity is not None
+              else list(config.schedule))
     episode_time = self.episode_steps * self.control_timestep
     # Far enough for any target the snake can push (it crawls at < 1 m/s).
     self._track_length = (self._set_distance + self._max_distance
@@ -522,7 +486,7 @@ class TrackTarget(snake.TrackVelocity):
         lambda physics: np.array([self._head_distance(physics)]))
     self._head_camera = None
     self._head_renderer = self._head_renderer_model = None
-    if head_camera:
+    if config.head_camera:
       self._head_camera = self.snake.mjcf_model.find('camera', _CAMERA_NAME)
       if self._head_camera is None:
         raise HeadCameraUnavailableError(
@@ -705,22 +669,10 @@ class TrackTarget(snake.TrackVelocity):
 
 # --- Registered tasks ---------------------------------------------------------
 
-# task_kwargs of the named tasks: TrackTarget's, less `track`, which each
-# task fixes.
-_VALID_KWARGS = snake.task_kwargs_of(TrackTarget) - {'track'}
-
-
 def _register(track: str, about: str):
-  def factory(random=None, environment_kwargs=None, **task_kwargs):
-    if 'track' in task_kwargs:
-      raise ValueError(f"follow_{track} fixes track={track!r}; build "
-                       "TrackTarget(track=...) for another.")
-    return snake.make_environment(TrackTarget, random, environment_kwargs,
-                                  {**task_kwargs, 'track': track})
-  factory.__name__ = factory.__qualname__ = f'follow_{track}'
-  factory.__doc__ = about
-  factory.valid_task_kwargs = _VALID_KWARGS
-  return snake.SUITE.add('tracking')(factory)
+  """A named task: `TrackTarget` on one track (`track` not a task_kwarg)."""
+  return snake.add_task(snake.SUITE, f'follow_{track}', TrackTarget, about,
+                        'tracking', fixed={'track': track})
 
 
 follow_line = _register(

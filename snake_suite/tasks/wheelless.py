@@ -61,26 +61,20 @@ can only slide; the protocol's wheel floor does not apply.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from snake_suite.models import robot
-from snake_suite.models.arena import Floor
 from snake_suite.physics import energy
 from snake_suite.tasks import snake
+from snake_suite.tasks.config import (
+  AXIAL_FRICTION,
+  LATERAL_FRICTION,
+  WheellessConfig,
+)
 
 __all__ = ['AXIAL_FRICTION', 'LATERAL_FRICTION', 'TrackVelocityWheelless',
     'sliding_power_floor', 'track_velocity_wheelless', 'SUITE']
 
 SUITE = snake.SUITE  # this task registers into the snake domain.
-
-# Defaults: the friction Hu et al. (PNAS 2009) measured for milk snakes on
-# cloth, forward mu_f 0.11 and transverse mu_t 0.20 (mu_t / mu_f 1.8). The
-# authors' servos (3.5 N m) bend the 27 kg snake against it; at mu_t = 0.5
-# most gaits tried here stall.
-AXIAL_FRICTION = 0.11
-LATERAL_FRICTION = 0.20
 
 
 class TrackVelocityWheelless(snake.TrackVelocity):
@@ -91,77 +85,56 @@ class TrackVelocityWheelless(snake.TrackVelocity):
   """
 
   STEPS_ON_CORE = True  # the velocity task's step (`snake_suite.core`).
+  CONFIG = WheellessConfig
+  # Without a snake or arena it builds the authors' modules without wheels
+  # on an elliptic friction cone.
+  _SNAKE_DEFAULTS = {'wheels': False}
+  _FLOOR_CONE = 'elliptic'
 
-  def __init__(self, axial_friction: float = AXIAL_FRICTION,
-               lateral_friction: float = LATERAL_FRICTION,
-               snake: robot.Snake | None = None, arena: Floor | None = None,
-               physics_timestep: float | None = None, **kwargs):
+  def __init__(self, config: WheellessConfig | None = None, **kwargs):
     """Builds the task.
 
     Args:
-      axial_friction: mu_f, Coulomb friction along each module's axis.
-      lateral_friction: mu_t, across it; at least `axial_friction`.
-      snake: A snake built with ``wheels=False``; None builds the authors'
-        modules without wheels.
-      arena: A `Floor` with ``cone='elliptic'``; None builds one at the
-        physics timestep.
-      physics_timestep: As `TrackVelocity`'s.
-      **kwargs: The other arguments of `TrackVelocity`.
+      config: The task's parameters (the friction, `WheellessConfig`); None
+        takes the defaults.
+      **kwargs: Fields of `WheellessConfig` over `config`'s, a `snake`
+        built with ``wheels=False`` and an `arena`, a `Floor` with
+        ``cone='elliptic'``.
 
     Raises:
-      ValueError: A friction coefficient that is not a finite number > 0,
-        lateral_friction < axial_friction, a wheeled snake or a pyramidal
-        arena, or any invalid argument of `TrackVelocity` (named).
+      ValueError: An invalid argument (named), a wheeled snake or a
+        pyramidal arena.
     """
-    for name, value in (('axial_friction', axial_friction),
-                        ('lateral_friction', lateral_friction)):
-      if (not isinstance(value, (int, float, np.integer, np.floating))
-          or isinstance(value, (bool, np.bool_)) or not math.isfinite(value)
-          or value <= 0):
-        raise ValueError(f'{name} must be a finite number > 0, got '
-                         f'{value!r}.')
-    if lateral_friction < axial_friction:
-      raise ValueError(
-          f'lateral_friction must be >= axial_friction (friction is lower '
-          f'along the modules than across them), got {lateral_friction!r} '
-          f'< {axial_friction!r}.')
-    snake = snake or robot.Snake(wheels=False)
-    config = snake.config
-    if config.wheels:
+    super().__init__(config, **kwargs)
+    snake_config = self.snake.config
+    if snake_config.wheels:
       raise ValueError('the wheel-less task needs a snake built with '
-                       'wheels=False.')
-    if physics_timestep is None:
-      physics_timestep = config.physics_timestep
-    if arena is None:
-      arena = Floor(timestep=physics_timestep, cone='elliptic')
-    elif arena.mjcf_model.option.cone != 'elliptic':
+                       'wheels=False (track_velocity is the wheeled one).')
+    arena = self.root_entity
+    if arena.mjcf_model.option.cone != 'elliptic':
       raise ValueError("the wheel-less task needs an arena with "
                        "cone='elliptic'.")
-    super().__init__(snake=snake, arena=arena,
-                     physics_timestep=physics_timestep, **kwargs)
-    self._axial_friction = float(axial_friction)
-    self._lateral_friction = float(lateral_friction)
-    torsional, rolling = config.body_friction[1:]
+    torsional, rolling = snake_config.body_friction[1:]
     # The geoms' own margin (the authors' 0.01 m): a pair does not take it.
     arena.add_sliding_pairs(
-        snake.belly_geoms, (self._axial_friction, self._lateral_friction,
-                            torsional, rolling, rolling),
-        margin=config.margin)
+        self.snake.belly_geoms, (self.axial_friction, self.lateral_friction,
+                                 torsional, rolling, rolling),
+        margin=snake_config.margin)
 
   @property
   def axial_friction(self) -> float:
     """mu_f: friction along the module axis."""
-    return self._axial_friction
+    return self.config.axial_friction
 
   @property
   def lateral_friction(self) -> float:
     """mu_t: friction across the module axis."""
-    return self._lateral_friction
+    return self.config.lateral_friction
 
   @property
   def friction_ratio(self) -> float:
     """mu_t / mu_f, the anisotropy that propels a slithering snake."""
-    return self._lateral_friction / self._axial_friction
+    return self.lateral_friction / self.axial_friction
 
 
 def sliding_power_floor(velocity, mass_kg: float, axial_friction: float):
@@ -184,21 +157,7 @@ def sliding_power_floor(velocity, mass_kg: float, axial_friction: float):
   return out if out.ndim else float(out)
 
 
-def _builds(factory):
-  factory.valid_task_kwargs = snake.task_kwargs_of(
-      TrackVelocityWheelless)
-  return factory
-
-
-@SUITE.add('wheelless')
-@_builds
-def track_velocity_wheelless(random=None, environment_kwargs=None,
-                             **task_kwargs):
-  """The authors' modules without wheels on anisotropic friction."""
-  task_kwargs = dict(task_kwargs)
-  if task_kwargs.get('wheels', False) not in (False,):
-    raise ValueError('track_velocity_wheelless takes no wheels=True: use '
-                     'track_velocity for the wheeled snake.')
-  task_kwargs['wheels'] = False
-  return snake.make_environment(TrackVelocityWheelless, random,
-                                     environment_kwargs, task_kwargs)
+track_velocity_wheelless = snake.add_task(
+    SUITE, 'track_velocity_wheelless', TrackVelocityWheelless,
+    "The authors' modules without wheels on anisotropic friction.",
+    'wheelless')
