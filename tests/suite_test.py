@@ -8,7 +8,7 @@ import pytest
 from dm_control.utils import containers
 
 from snake_suite import suite
-from snake_suite.tasks import config, snake
+from snake_suite.tasks import config, snake, tracking, wheelless
 from tests.conftest import random_policy
 
 SHORT = {'episode_steps': 8}
@@ -343,3 +343,100 @@ def test_step_power_integrates_every_substep(env):
   assert np.ptp(np.array(samples)[:, 0]) > 0  # Substeps do differ.
   np.testing.assert_allclose(env.physics.data.qpos, data.qpos, rtol=1e-12)
 
+
+# --- The task configs ---------------------------------------------------------
+
+CONFIGS = {'track_velocity': config.VelocityConfig,
+           'track_velocity_torque': config.VelocityConfig,
+           'track_velocity_wheelless': config.WheellessConfig,
+           **{f'follow_{t}': config.TrackingConfig for t in config.TRACKS}}
+
+
+def test_every_task_has_its_config():
+  assert set(CONFIGS) == {task for _, task in suite.ALL_TASKS}
+  assert snake.TrackVelocity.CONFIG is config.VelocityConfig
+  assert tracking.TrackTarget.CONFIG is config.TrackingConfig
+  assert wheelless.TrackVelocityWheelless.CONFIG is config.WheellessConfig
+
+
+@pytest.mark.parametrize('task', sorted(CONFIGS))
+def test_config_fields_are_the_valid_task_kwargs(task):
+  """The fields, the snake constants and the entities are what suite.load
+  takes; the named tracking tasks fix their track."""
+  fields = {f.name for f in dataclasses.fields(CONFIGS[task])}
+  fixed = {'track'} if task.startswith('follow_') else set()
+  assert suite.valid_task_kwargs(snake.SUITE[task]) == (
+      fields - fixed | config.SNAKE_KWARGS | {'snake', 'arena'})
+  assert 'snake_config' not in fields  # the robot it runs: no kwarg.
+
+
+@pytest.mark.parametrize('task', ['track_velocity', 'follow_wave',
+                                  'track_velocity_wheelless'])
+def test_an_unknown_kwarg_is_named_with_the_valid_ones(task):
+  with pytest.raises(ValueError) as info:
+    suite.load('snake', task, task_kwargs={'floor_fricton': 0.9})
+  message = str(info.value)
+  assert f"Unknown task_kwargs ['floor_fricton'] of task '{task}'" in message
+  for name in ('floor_friction', 'episode_steps', 'n_modules', 'preset'):
+    assert repr(name) in message, name
+  # Built directly, the task names it too (and lists its config's fields).
+  with pytest.raises(ValueError, match=r"\['floor_fricton'\].*'floor_frictio"
+                     r"n'"):
+    snake.TrackVelocity(floor_fricton=0.9)
+
+
+@pytest.mark.parametrize('config_class,kwargs,match', [
+    (config.VelocityConfig, {'episode_steps': 0}, 'episode_steps'),
+    (config.VelocityConfig, {'schedule_mode': 'shuffle'}, 'schedule_mode'),
+    (config.VelocityConfig, {'mass_scale': (1.2, 0.8)}, 'mass_scale'),
+    (config.VelocityConfig, {'control_timestep': -0.05}, 'control_timestep'),
+    (config.VelocityConfig, {'damaged_joints': [{'joint': 1, 'mode': 'x'}]},
+     r'damaged_joints\[0\]: mode'),
+    (config.VelocityConfig, {'reward_velocity': 'fast'}, 'reward_velocity'),
+    (config.TrackingConfig, {'set_distance': float('nan')}, 'set_distance'),
+    (config.TrackingConfig, {'track': 'spiral'}, "Unknown track 'spiral'"),
+    (config.WheellessConfig, {'lateral_friction': 0.05}, 'lateral_friction'),
+])
+def test_a_config_names_a_bad_value_when_built(config_class, kwargs, match):
+  with pytest.raises(ValueError, match=match):
+    config_class(**kwargs)
+
+
+def test_the_snake_bounds_what_needs_it():
+  """A joint index and the noise bound are checked once the robot is known:
+  on its own a config cannot tell 9 joints from 8."""
+  damage = [{'joint': 9, 'mode': 'locked'}]
+  assert config.VelocityConfig(damaged_joints=damage).damaged_joints == (
+      config.JointDamage(9, 'locked'),)
+  snake_config = snake.robot.SnakeConfig()
+  with pytest.raises(ValueError, match=r'joint must be an integer in 1\.\.8'):
+    config.VelocityConfig(damaged_joints=damage, snake_config=snake_config)
+  with pytest.raises(ValueError, match='physics_timestep .0.0125 s'):
+    config.VelocityConfig(control_timestep=0.01, snake_config=snake_config)
+
+
+def test_configs_are_frozen_and_the_task_exposes_its_own():
+  for config_class in set(CONFIGS.values()):
+    with pytest.raises(dataclasses.FrozenInstanceError):
+      config_class().episode_steps = 3
+  env = suite.load('snake', 'track_velocity', task_kwargs={
+      'target_velocity': 0.1, 'floor_friction': [0.8, 1.2], 'random': 0})
+  task_config = env.task.config
+  assert isinstance(task_config, config.VelocityConfig)
+  assert task_config.target_velocity == 0.1
+  assert task_config.floor_friction == (0.8, 1.2)  # normalised to a tuple.
+  # Resolved: the defaults the snake gives.
+  assert task_config.physics_timestep == env.physics.timestep() == 0.0125
+  assert task_config.phi_dot_max == env.task.phi_dot_max == 25.0
+  assert task_config.robustness_options == env.task.robustness_options
+  with pytest.raises(dataclasses.FrozenInstanceError):
+    task_config.target_velocity = 0.2
+
+
+def test_a_task_takes_a_config_with_kwargs_over_it():
+  base = config.VelocityConfig(target_velocity=0.1, episode_steps=5)
+  task = snake.TrackVelocity(base, episode_steps=7)
+  assert task.config.target_velocity == 0.1 and task.episode_steps == 7
+  assert base.episode_steps == 5  # the given config is left as it was.
+  with pytest.raises(ValueError, match='takes a TrackingConfig'):
+    tracking.TrackTarget(base)
