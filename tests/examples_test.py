@@ -36,3 +36,13 @@ def test_record_and_replay(tmp_path, capsys):
   assert path == out
   assert len(recording.read_rrd(out).steps('summary/gait/reward')) == 12
   assert f'rerun {out}' in capsys.readouterr().out
+
+
+def test_per_step_readings(capsys):
+  tables = load('per_step_readings').main(
+      ['--policy', 'gait:1.0,0.2,80,120', '--targets', '0.1',
+       '--replicates', '1', '--steps', '30', '--skip', '10'])
+  table = tables['gait:1.0,0.2,80,120']
+  assert set(table['reading']) == {'com_progress', 'head_progress', 'authors'}
+  assert (table['replicates'] == 1).all()
+  assert 'authors' in capsys.readouterr().out

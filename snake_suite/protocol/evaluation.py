@@ -347,6 +347,8 @@ class Trajectory:
   joint_power: np.ndarray  # (T, J) substep mean of |tau_j dphi_j|, W.
   head_velocity: np.ndarray  # (T,) observed v_1, m/s.
   velocity: np.ndarray  # (T,) progress velocity v, m/s.
+  head_progress: np.ndarray  # (T,) the head's fresh reading, m/s.
+  authors_velocity: np.ndarray  # (T,) the authors' stale reading, m/s.
   target_velocity: np.ndarray  # (T,) v_t, m/s.
   reward: np.ndarray  # (T,)
   constants: ProtocolConstants
@@ -408,6 +410,7 @@ class TrajectoryCapture:
         obs['snake/joints_pos'].copy(), obs['snake/joints_vel'].copy(),
         obs['snake/joints_torque'].copy(), task.last_joint_power,
         float(obs['snake/head_velocity'][0]), task.last_velocity,
+        task.last_head_progress, task.last_authors_velocity,
         task.target_velocity, float(timestep.reward)))
 
   @property
@@ -421,7 +424,7 @@ class TrajectoryCapture:
                          'start(timestep).')
     qpos, xpos, xquat, head = (np.stack(c) for c in zip(*self._poses))
     series = (np.array(c) for c in (zip(*self._series) if self._series
-                                    else [()] * 8))
+                                    else [()] * 10))
     return Trajectory(qpos, xpos[:, self._order], xquat[:, self._order],
                       head, *series, constants=self._constants)
 
