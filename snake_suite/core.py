@@ -209,6 +209,7 @@ class _Constants:
   control_dt: float
   physics_dt: float
   reward_velocity: str
+  reward_clipped: bool  # r_v floored at 0 (`velocity_reward_shape`).
   reward_power: Callable  # the task's: total W -> the reward's power term.
 
 
@@ -218,12 +219,14 @@ def _constants(task, physics) -> _Constants:
                     control_dt=float(task.control_timestep),
                     physics_dt=float(physics.timestep()),
                     reward_velocity=task.reward_velocity,
+                    reward_clipped=task.velocity_reward_shape == 'clipped',
                     reward_power=task.reward_power)
 
 
 def _reward_signature(task) -> tuple:
   """What must agree between copies for one batched reward."""
-  return (task.reward_velocity, task.power_scale_w, task.phi_dot_max,
+  return (task.reward_velocity, task.velocity_reward_shape,
+          task.power_scale_w, task.phi_dot_max,
           task.snake.config, float(task.control_timestep),
           int(task.physics_steps_per_control_step))
 
@@ -606,7 +609,8 @@ class Core:
     reading = {'com_progress': velocity, 'head_progress': head_progress,
                'authors': authors}[constants.reward_velocity]
     power_term = np.asarray(constants.reward_power(power), np.float64)
-    reward = np.array([snake.snake_reward(t, v, p) for t, v, p in zip(
+    clipped = constants.reward_clipped
+    reward = np.array([snake.snake_reward(t, v, p, clipped) for t, v, p in zip(
         targets.tolist(), reading.tolist(), power_term.tolist())])
     steps = state.step + active
     diverged = np.array([e is not None for e in errors])

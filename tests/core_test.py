@@ -18,6 +18,8 @@ def _envs(seeds, task='track_velocity', **kwargs):
 
 
 @pytest.mark.parametrize('kwargs', [{}, {'reward_velocity': 'authors'},
+                                    {'reward_velocity': 'authors',
+                                     'velocity_reward_shape': 'authors'},
                                     {'power_scale_w': 30.0}])
 def test_metrics_equal_the_single_envs_task_figures(kwargs):
   seeds = (4, 9)

@@ -90,6 +90,46 @@ def test_reward_velocity_option_selects_the_reading():
   assert default.task.reward_velocity == 'com_progress'
 
 
+def test_unclipped_shape_is_the_printed_equation_beyond_the_band():
+  """Within v_t +- a1 both shapes agree; beyond, the clipped one is 0 and
+  the authors' (1 - |e|/a1)^5, negative: -1 at 2 a1, -32 at 3 a1."""
+  for error in (0.0, 0.05, 0.1, 0.199):
+    assert snake.velocity_reward(0.15, 0.15 + error, clipped=False) == (
+        snake.velocity_reward(0.15, 0.15 + error))
+  assert snake.velocity_reward(0.15, 0.55) == 0.0
+  assert snake.velocity_reward(0.15, 0.55, clipped=False) == pytest.approx(-1)
+  assert snake.velocity_reward(0.15, -0.45, clipped=False) == (
+      pytest.approx(-32))
+
+
+def test_reward_shape_option_reaches_the_reward():
+  """An authors-shaped task pays the unclipped reward, in their reading,
+  at every step; the default task keeps the floor."""
+  env = suite.load('snake', 'track_velocity', task_kwargs={
+      'reward_velocity': 'authors', 'velocity_reward_shape': 'authors',
+      'episode_steps': STEPS, 'target_velocity': 0.1})
+  assert env.task.velocity_reward_shape == 'authors'
+  assert env.task.config.velocity_reward_shape == 'authors'
+  timestep = env.reset()
+  for _ in range(STEPS):
+    timestep = env.step(GAIT(timestep))
+    task = env.task
+    expected = snake.snake_reward(
+        0.1, task.last_authors_velocity,
+        float(task.reward_power(task.last_power)), clipped=False)
+    assert timestep.reward == expected
+  assert suite.load('snake', 'track_velocity').task.velocity_reward_shape == (
+      'clipped')
+
+
+@pytest.mark.parametrize('bad', ['unclipped', 'Authors', '', None, 1])
+def test_unknown_reward_shape_is_refused_naming_the_valid_ones(bad):
+  with pytest.raises(ValueError, match="velocity_reward_shape must be one of "
+                                       r"\['clipped', 'authors'\]"):
+    suite.load('snake', 'track_velocity',
+               task_kwargs={'velocity_reward_shape': bad})
+
+
 @pytest.mark.parametrize('bad', ['true', 'Authors', '', None, 1])
 def test_unknown_reading_is_refused_naming_the_valid_ones(bad):
   with pytest.raises(ValueError, match="'com_progress', 'head_progress', "

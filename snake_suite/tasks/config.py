@@ -74,6 +74,23 @@ SNAKE_KWARGS = frozenset(robot.SnakeConfig.field_names()) | {'preset'}
 ENTITY_KWARGS = frozenset({'snake', 'arena'})
 
 
+# The shapes of r_v (`velocity_reward_shape`). 'clipped', the suite's
+# default: max(0, 1 - |e|/a1)^(1/a2), so every reward lies in [0, 1] as in
+# dm_control's suite and the shipped policy was trained. 'authors': eq. 8 as
+# printed and as their code computes it, (1 - |e|/a1)^(1/a2) without a floor,
+# so a step off by more than a1 is penalised (at |e| = 2 a1 by -1, at 3 a1
+# by -32) instead of costing nothing.
+VELOCITY_REWARD_SHAPES = ('clipped', 'authors')
+
+
+def check_reward_shape(name: str) -> str:
+  """`name` if it is an r_v shape, else ValueError naming them."""
+  if not isinstance(name, str) or name not in VELOCITY_REWARD_SHAPES:
+    raise ValueError(f'velocity_reward_shape must be one of '
+                     f'{list(VELOCITY_REWARD_SHAPES)}, got {name!r}.')
+  return name
+
+
 def check_reading(name: str, what: str = 'reward_velocity') -> str:
   """`name` if it is a velocity reading, else ValueError naming them."""
   if not isinstance(name, str) or name not in VELOCITY_READINGS:
@@ -340,6 +357,13 @@ class VelocityConfig:
   (`VELOCITY_READINGS`): 'com_progress' (the suite's task), or 'authors' to
   train on the paper's scale, as the authors did. Reported figures are
   unchanged."""
+  velocity_reward_shape: str = 'clipped'
+  """The shape of r_v (`VELOCITY_REWARD_SHAPES`): 'clipped' (floored at 0,
+  rewards in [0, 1]; the shipped policy's) or 'authors' (the paper's eq. 8
+  and the authors' code: no floor, so steps off by more than a1 are
+  penalised). With the authors' per-step reading, a policy trained on the
+  clipped shape can make its light head jump so that some steps read v_t
+  while the others cost nothing; their unclipped shape charges for those."""
   snake_config: dataclasses.InitVar[robot.SnakeConfig | None] = None
   """The robot the task runs (not a field): fills in physics_timestep and
   phi_dot_max, and bounds damaged_joints, initial_joint_noise and
@@ -415,7 +439,9 @@ class VelocityConfig:
              bound=joint_range),
          initial_heading=_check_variation('initial_heading',
                                           self.initial_heading, signed=True),
-         reward_velocity=check_reading(self.reward_velocity))
+         reward_velocity=check_reading(self.reward_velocity),
+         velocity_reward_shape=check_reward_shape(
+             self.velocity_reward_shape))
 
   @property
   def robustness_options(self) -> dict[str, object]:

@@ -3,7 +3,11 @@
 Reward (Bing et al. 2019, eq. 8): r = r_v * r_P with
   r_v = max(0, 1 - |v_t - v| / a1) ** (1 / a2)
   r_P = |1 - P_hat| ** (b1 ** -2)
-and a1 = a2 = 0.2, b1 = 0.6.
+and a1 = a2 = 0.2, b1 = 0.6. The floor max(0, .) is the suite's: the
+printed equation and the authors' code have none, so beyond v_t +- a1 their
+r_v is negative (an odd power, 1/a2 = 5). `velocity_reward_shape='authors'`
+gives theirs; the default keeps every reward in [0, 1], as dm_control's
+suite does and as the shipped policy was trained.
 
 The velocity v is the snake's *progress*: the displacement of its centre of
 mass during the control step, projected on its heading (the horizontal unit
@@ -72,6 +76,7 @@ from snake_suite.tasks.config import (
   SNAKE_KWARGS,
   TRAINING_SCHEDULE,
   VELOCITY_READINGS,
+  VELOCITY_REWARD_SHAPES,
   JointDamage,
   Variation,
   VelocityConfig,
@@ -90,7 +95,7 @@ __all__ = ['SUITE', 'INSTABILITY_WARNINGS', 'CONTROL_TIMESTEP',
     'track_velocity', 'track_velocity_torque', 'Variation', 'DAMAGE_MODES',
     'JointDamage', 'parse_damaged_joints', 'ROBUSTNESS_OPTIONS',
     'format_parameters', 'VELOCITY_READINGS', 'DEFAULT_READING',
-    'check_reading']
+    'check_reading', 'VELOCITY_REWARD_SHAPES']
 
 SUITE = containers.TaggedTasks()
 
@@ -133,10 +138,14 @@ def policy_observation_keys(env) -> tuple[str, ...]:
 # --- Reward terms: small pure functions, as dm_control's rewards.tolerance.
 
 def velocity_reward(target: float, velocity: float, a1: float = A1,
-                    a2: float = A2) -> float:
-  """r_v: 1 at the target, 0 at and beyond v_t +- a1."""
-  closeness = max(0.0, 1.0 - abs(target - velocity) / a1)
-  return closeness ** (1.0 / a2)
+                    a2: float = A2, clipped: bool = True) -> float:
+  """r_v: 1 at the target, 0 at v_t +- a1; beyond, 0 if `clipped`, else
+  the negative value the printed equation and the authors' code give (an
+  odd power of a negative base, 1/a2 = 5)."""
+  closeness = 1.0 - abs(target - velocity) / a1
+  if clipped:
+    return max(0.0, closeness) ** (1.0 / a2)
+  return math.copysign(abs(closeness) ** (1.0 / a2), closeness)
 
 
 def power_reward(p_hat: float, b1: float = B1) -> float:
@@ -144,9 +153,11 @@ def power_reward(p_hat: float, b1: float = B1) -> float:
   return abs(1.0 - p_hat) ** (b1 ** -2)
 
 
-def snake_reward(target: float, velocity: float, p_hat: float) -> float:
-  """The paper's r = r_v * r_P."""
-  return velocity_reward(target, velocity) * power_reward(p_hat)
+def snake_reward(target: float, velocity: float, p_hat: float,
+                 clipped: bool = True) -> float:
+  """The paper's r = r_v * r_P (r_v floored at 0 if `clipped`)."""
+  return (velocity_reward(target, velocity, clipped=clipped)
+          * power_reward(p_hat))
 
 
 # --- Robustness variants (`VelocityConfig`'s options) ----------------------
@@ -292,6 +303,7 @@ class TrackVelocity(composer.Task):
     self._phi_dot_max = config.phi_dot_max
     self._power_scale_w = config.power_scale_w
     self._reward_velocity = config.reward_velocity
+    self._reward_clipped = config.velocity_reward_shape == 'clipped'
     self._episode = 0
     if self._warmup_episodes:
       self._target = self._warmup_velocity
@@ -388,6 +400,11 @@ class TrackVelocity(composer.Task):
   def reward_velocity(self) -> str:
     """The velocity reading the reward uses (`VELOCITY_READINGS`)."""
     return self._reward_velocity
+
+  @property
+  def velocity_reward_shape(self) -> str:
+    """The shape of r_v (`VELOCITY_REWARD_SHAPES`)."""
+    return 'clipped' if self._reward_clipped else 'authors'
 
   def last_reading(self, name: str) -> float:
     """The last step's velocity in reading `name`, m/s."""
@@ -778,7 +795,8 @@ class TrackVelocity(composer.Task):
   def get_reward(self, physics):
     del physics
     return snake_reward(self._target, self.reward_velocity_value,
-                        float(self.reward_power(self.last_power)))
+                        float(self.reward_power(self.last_power)),
+                        self._reward_clipped)
 
   @property
   def reward_velocity_value(self) -> float:
