@@ -20,7 +20,8 @@ setup(
               'snake_suite.agents.ppo', 'snake_suite.physics',
               'snake_suite.tasks', 'snake_suite.protocol',
               'snake_suite.wrappers', 'snake_suite.reporting',
-              'snake_suite.benchmarks', 'snake_suite.cli',
+              'snake_suite.benchmarks', 'snake_suite.experiments',
+              'snake_suite.cli',
               'snake_suite.utils'],
     package_dir={
         'snake_suite': 'snake_suite',

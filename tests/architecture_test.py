@@ -37,6 +37,7 @@ LAYERS = {
     'snake_suite': 3,
     'snake_suite.agents': 4,
     'snake_suite.reporting': 5, 'snake_suite.benchmarks': 5,
+    'snake_suite.experiments': 5,
     'snake_suite.cli': 6, 'snake_suite.__main__': 6,
 }
 

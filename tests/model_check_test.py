@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from snake_suite.agents import gait
-from snake_suite.benchmarks import model_check
+from snake_suite.experiments import model_check
 
 WHEELS = 18  # two per module of the default 9-module snake.
 DT = 0.0125  # s, the default physics timestep.

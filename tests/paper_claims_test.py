@@ -1,12 +1,12 @@
-"""The paper's four other claims on replicates (`reporting.paper_claims`)."""
+"""The paper's four other claims on replicates (`experiments.paper_claims`)."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from snake_suite.agents import gait, gait_engine
+from snake_suite.experiments import paper_claims
 from snake_suite.protocol import intervals, replicates
-from snake_suite.reporting import paper_claims
 
 KEYS = ('omega', 'y', 'amplitude_deg', 'lambda_deg')
 

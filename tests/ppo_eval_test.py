@@ -8,8 +8,9 @@ import pytest
 
 from snake_suite import cli
 from snake_suite.agents import ppo
+from snake_suite.experiments import ppo_report
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import ppo_figures, ppo_report
+from snake_suite.reporting import ppo_figures
 
 
 def _table(velocities, powers, controller='grid'):

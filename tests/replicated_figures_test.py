@@ -3,8 +3,8 @@
 import pandas as pd
 import pytest
 
+from snake_suite.experiments import replicated, replicated_figures
 from snake_suite.protocol import tables
-from snake_suite.reporting import replicated, replicated_figures
 
 
 def test_the_shipped_figure_is_written(tmp_path):

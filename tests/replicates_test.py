@@ -9,8 +9,8 @@ import pytest
 from snake_suite.agents import gait_engine, robust_envelope
 from snake_suite.agents.gait import GaitEquation
 from snake_suite.cli import main
+from snake_suite.experiments import replicated
 from snake_suite.protocol import evaluation, intervals, replicates
-from snake_suite.reporting import replicated
 
 FAST = dict(omega=2.0, y=0.4, amplitude_deg=120.0, lambda_deg=120.0)
 

@@ -9,8 +9,9 @@ import pytest
 
 from snake_suite import cli, suite
 from snake_suite.agents import controllers
+from snake_suite.experiments import claims, reproduce
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import claims, recording, replay, reproduce
+from snake_suite.reporting import recording, replay
 
 
 def test_comparison_interpolates_the_envelope_at_the_ppo_speed():
@@ -126,7 +127,7 @@ def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys,
 
 def test_shipped_artefacts_belong_to_the_default_robot(monkeypatch):
   from snake_suite.agents import ppo
-  from snake_suite.reporting import reproduce
+  from snake_suite.experiments import reproduce
   current = reproduce.check_shipped_model()
   assert current == evaluation.model_fingerprint(
       evaluation.make_environment())
@@ -170,8 +171,8 @@ def test_shipped_variant_tables_match_a_fresh_evaluation():
   bit for bit where they were made under the running versions and SIMD
   level (`versions.compare`), within a single episode's spread elsewhere."""
   from snake_suite.agents import ppo
+  from snake_suite.experiments import ppo_report
   from snake_suite.protocol import tables
-  from snake_suite.reporting import ppo_report
   from snake_suite.utils import versions
   for name, entry in reproduce.velocity_variants(
       ppo.shipped_variants()).items():

@@ -15,7 +15,7 @@ import pytest
 
 from snake_suite import cli, suite
 from snake_suite.agents.gait import REFERENCE_GAIT, GaitEquation
-from snake_suite.reporting import robustness
+from snake_suite.experiments import robustness
 from snake_suite.tasks import snake
 
 STEPS = 20

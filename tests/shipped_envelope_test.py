@@ -1,4 +1,4 @@
-"""A controller against the shipped envelope (`reporting.shipped_envelope`).
+"""A controller against the shipped envelope (`experiments.shipped_envelope`).
 
 The oracle: a gait of the shipped envelope, run as an ordinary controller
 on the shipped protocol, is that envelope's own vertex, so its paired
@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from snake_suite import cli
+from snake_suite.experiments import replicated, shipped_envelope
 from snake_suite.protocol import tables
-from snake_suite.reporting import replicated, shipped_envelope
 from snake_suite.utils import versions
 
 

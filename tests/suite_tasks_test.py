@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite.reporting import suite_tasks
+from snake_suite.experiments import suite_tasks
 
 
 def _table(values):

@@ -4,8 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from snake_suite.benchmarks import validation
-from snake_suite.reporting import claims
+from snake_suite.experiments import claims, validation
 
 
 def test_authors_logs_are_shipped_with_their_published_figures():
@@ -75,7 +74,7 @@ def test_shipped_band_run_is_read_in_their_reading():
 def test_initial_sets_are_their_seeded_draws():
   """bayes_opt >= 1.0: per point, one uniform draw per key, keys sorted
   (alpha_deg, lambda_deg, w_para, y_para), from RandomState(1)."""
-  from snake_suite.benchmarks import validation
+  from snake_suite.experiments import validation
   rng = np.random.RandomState(1)
   first = [rng.uniform(40, 130), rng.uniform(40, 190), rng.uniform(1.0, 1.25),
            rng.uniform(0.1, 0.5)]
@@ -92,7 +91,7 @@ def test_initial_sets_are_their_seeded_draws():
 
 
 def test_per_set_validation_pairs_each_set_with_its_log_row(tmp_path):
-  from snake_suite.benchmarks import validation
+  from snake_suite.experiments import validation
   from snake_suite.protocol import replicates
   sets, bands = validation.per_set(
       bands=(4,), replicate_set=replicates.Replicates(k=2), steps=60,

@@ -8,8 +8,8 @@ import pytest
 
 from snake_suite import cli
 from snake_suite.benchmarks import version_study
+from snake_suite.experiments import replicated
 from snake_suite.protocol import tables
-from snake_suite.reporting import replicated
 from snake_suite.utils import versions
 
 TINY = ['--targets', '0.15', '--replicates', '1', '--steps', '20', '--skip',

@@ -11,9 +11,9 @@ from snake_suite import suite
 from snake_suite.agents import gait
 from snake_suite.agents.ppo import train
 from snake_suite.agents.ppo.policy import PPOConfig
+from snake_suite.experiments import slithering
 from snake_suite.models import robot
 from snake_suite.models.arena import Floor
-from snake_suite.reporting import slithering
 from snake_suite.tasks import wheelless
 
 TASK = 'track_velocity_wheelless'

@@ -7,7 +7,7 @@ computed under the lock (`requirements/lock.txt`). This study asks which of
 them a user who installs another release would still see.
 
 It re-runs, in the interpreter it is started from, the part of the shipped
-replicated run (`reporting.replicated`) that the headline results rest on
+replicated run (`experiments.replicated`) that the headline results rest on
 (README, "Results"):
 
 * the shipped PPO policy (the run's `shipped_policy`, `ppo:pretrained`) at
@@ -51,8 +51,8 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.agents import controllers, gait_engine, robust_envelope
+from snake_suite.experiments import replicated
 from snake_suite.protocol import evaluation, intervals, replicates, tables
-from snake_suite.reporting import replicated
 from snake_suite.utils import fileio, versions
 
 __all__ = ['PAPER_TARGETS', 'STUDY_SCALE', 'StudyResult', 'run_study',

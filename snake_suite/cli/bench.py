@@ -29,8 +29,8 @@ from snake_suite.benchmarks import (
   version_study,
 )
 from snake_suite.cli import CommandError, arguments, train
+from snake_suite.experiments import replicated
 from snake_suite.protocol import evaluation, replicates
-from snake_suite.reporting import replicated
 from snake_suite.utils import fileio
 
 _DEFAULT_TARGET = 0.15  # m/s, the paper's savings example.

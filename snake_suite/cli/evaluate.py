@@ -16,9 +16,10 @@ import pandas as pd
 
 from snake_suite.agents import controllers
 from snake_suite.cli import arguments
+from snake_suite.experiments import ppo_report
 from snake_suite.protocol import evaluation, unavailable
 from snake_suite.protocol.envelope import lower_envelope
-from snake_suite.reporting import figures, ppo_figures, ppo_report
+from snake_suite.reporting import figures, ppo_figures
 from snake_suite.utils import fileio
 
 

@@ -2,7 +2,7 @@
 
 The envelope is re-chosen on replicate episodes (selection seeds) and
 reported on fresh ones, each policy runs K replicates at every target, and
-every claim is decided by its 95 % interval (`reporting.replicated`).
+every claim is decided by its 95 % interval (`experiments.replicated`).
 Resumable: rerun with the same --out.
 """
 
@@ -16,13 +16,13 @@ import pandas as pd
 
 from snake_suite.agents import controllers, robust_envelope
 from snake_suite.cli import CommandError, arguments
-from snake_suite.protocol import evaluation, replicates
-from snake_suite.reporting import (
+from snake_suite.experiments import (
   paper_claims,
   ppo_report,
   replicated,
   shipped_envelope,
 )
+from snake_suite.protocol import evaluation, replicates
 from snake_suite.utils import fileio, versions
 
 

@@ -14,7 +14,7 @@ import pandas as pd
 
 from snake_suite.benchmarks import env_speed
 from snake_suite.cli import CommandError
-from snake_suite.reporting import replicated, reproduce, suite_tasks
+from snake_suite.experiments import replicated, reproduce, suite_tasks
 from snake_suite.utils import fileio, versions
 
 

@@ -3,7 +3,7 @@
 The shipped PPO policy (or `--controller`) and the most efficient
 gait-equation set of the grid table at each target, on the nominal robot,
 at several floor frictions and mass scales and with a locked joint
-(`snake_suite.reporting.robustness`). About 30 s on 2 cores by default;
+(`snake_suite.experiments.robustness`). About 30 s on 2 cores by default;
 `--quick` takes a few seconds. Explicit flags override `--quick`'s values.
 """
 
@@ -12,8 +12,8 @@ from __future__ import annotations
 import argparse
 
 from snake_suite.cli import arguments
+from snake_suite.experiments import robustness
 from snake_suite.protocol import tables
-from snake_suite.reporting import robustness
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

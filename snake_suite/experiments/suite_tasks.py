@@ -31,8 +31,8 @@ import pandas as pd
 
 from snake_suite.agents import steering
 from snake_suite.agents.ppo import policy
+from snake_suite.experiments import robustness, slithering
 from snake_suite.protocol import evaluation, tables
-from snake_suite.reporting import robustness, slithering
 
 __all__ = ['STAGES', 'REFERENCE', 'RTOL', 'TRACKING_CONTROLLERS',
     'tracking_table', 'robustness_table', 'wheelless_tables', 'run_stages',

@@ -17,8 +17,9 @@ from typing import Mapping
 import pandas as pd
 from matplotlib.figure import Figure
 
+from snake_suite.experiments import replicated, shipped_envelope
 from snake_suite.protocol import evaluation, replicates, tables
-from snake_suite.reporting import figures, replicated, shipped_envelope
+from snake_suite.reporting import figures
 
 __all__ = ['figure3_scales', 'shipped_figure3_scales', 'shipped_extras']
 

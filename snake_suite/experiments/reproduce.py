@@ -51,16 +51,15 @@ from snake_suite.agents import (
   ppo,
   search,
 )
-from snake_suite.protocol import evaluation, tables, unavailable
-from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
-from snake_suite.reporting import (
+from snake_suite.experiments import (
   claims,
-  figures,
-  ppo_figures,
   ppo_report,
   replicated,
   replicated_figures,
 )
+from snake_suite.protocol import evaluation, tables, unavailable
+from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
+from snake_suite.reporting import figures, ppo_figures
 from snake_suite.utils import fileio, locks
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.

@@ -24,8 +24,8 @@ from typing import Mapping, Sequence
 import pandas as pd
 
 from snake_suite.agents import controllers
+from snake_suite.experiments import ppo_report, replicated
 from snake_suite.protocol import evaluation, replicates, tables
-from snake_suite.reporting import ppo_report, replicated
 from snake_suite.utils import fileio, locks, versions
 
 __all__ = ['envelope_rows', 'protocol', 'run']

@@ -34,6 +34,7 @@ import pandas as pd
 
 from snake_suite import suite
 from snake_suite.agents import controllers, gait_engine, robust_envelope
+from snake_suite.experiments import parallel, ppo_report
 from snake_suite.protocol import (
   envelope,
   evaluation,
@@ -41,7 +42,6 @@ from snake_suite.protocol import (
   replicates,
   tables,
 )
-from snake_suite.reporting import parallel, ppo_report
 from snake_suite.utils import fileio, locks, versions
 
 __all__ = ['SCALES', 'evaluate_policy', 'compare', 'tracking', 'claims',

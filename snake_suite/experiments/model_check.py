@@ -13,7 +13,7 @@ default), what a snake on passive wheels must satisfy:
   random actions and bang-bang actions.
 
 `--against-authors` instead compares the model with the authors' logged
-Bayesian optimisation (`snake_suite.benchmarks.validation`).
+Bayesian optimisation (`snake_suite.experiments.validation`).
 """
 
 from __future__ import annotations

@@ -30,8 +30,8 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.agents import gait_engine
+from snake_suite.experiments import claims, replicated
 from snake_suite.protocol import evaluation, intervals, replicates, tables
-from snake_suite.reporting import claims, replicated
 
 __all__ = ['bo_against_grid', 'gait_type_difference', 'head_joint',
            'linear_growth', 'measure']

@@ -37,8 +37,9 @@ import torch
 from matplotlib.figure import Figure
 
 from snake_suite.agents import controllers, gait
+from snake_suite.experiments import parallel
 from snake_suite.protocol import evaluation, tables, unavailable
-from snake_suite.reporting import figures, parallel, ppo_figures
+from snake_suite.reporting import figures, ppo_figures
 from snake_suite.utils import fileio, locks
 
 __all__ = ['RESULTS_CSV', 'FIGURE_STEM', 'COLUMNS', 'NOMINAL', 'Settings',

@@ -28,9 +28,9 @@ import pandas as pd
 import torch
 
 from snake_suite import suite
+from snake_suite.experiments import parallel
 from snake_suite.protocol import evaluation, tables
 from snake_suite.protocol.envelope import envelope_power_at
-from snake_suite.reporting import parallel
 
 # The paper's evaluation speeds: 0.025 to 0.25 m/s in steps of 0.005 (the
 # paper calls them 45; the closed range holds 46, all evaluated here).
