@@ -19,10 +19,9 @@ setup(
     packages=['snake_suite', 'snake_suite.models', 'snake_suite.agents',
               'snake_suite.agents.ppo', 'snake_suite.physics',
               'snake_suite.tasks', 'snake_suite.protocol',
-              'snake_suite.wrappers', 'snake_suite.reporting',
-              'snake_suite.benchmarks', 'snake_suite.experiments',
-              'snake_suite.cli',
-              'snake_suite.utils'],
+              'snake_suite.wrappers', 'snake_suite.visualisation',
+              'snake_suite.experiments', 'snake_suite.benchmarks',
+              'snake_suite.cli', 'snake_suite.utils'],
     package_dir={
         'snake_suite': 'snake_suite',
         'snake_suite.models': 'models',

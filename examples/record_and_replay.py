@@ -11,7 +11,7 @@ import argparse
 
 from snake_suite import suite
 from snake_suite.agents import GaitEquation, controllers
-from snake_suite.reporting import recording
+from snake_suite.visualisation import recording
 
 
 def main(argv=None):

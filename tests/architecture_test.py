@@ -8,8 +8,10 @@ layer and those below, never above:
   2  snake_suite.tasks, .suite, .core         tasks, the registry, the step
   3  snake_suite.protocol, .wrappers          evaluation, tables, envelope
   4  snake_suite.agents                       gaits, searches, PPO
-  5  snake_suite.reporting, .benchmarks       figures, recording, report
-  6  snake_suite.cli                          the command line
+  5  snake_suite.visualisation                figures, recording, replay, video
+  6  snake_suite.experiments, .benchmarks     the paper's and the suite's
+                                              results; speed benchmarks
+  7  snake_suite.cli                          the command line
 """
 
 import ast
@@ -36,9 +38,9 @@ LAYERS = {
     # The package root: lazy, but `snake_suite.evaluate` is the protocol's.
     'snake_suite': 3,
     'snake_suite.agents': 4,
-    'snake_suite.reporting': 5, 'snake_suite.benchmarks': 5,
-    'snake_suite.experiments': 5,
-    'snake_suite.cli': 6, 'snake_suite.__main__': 6,
+    'snake_suite.visualisation': 5,
+    'snake_suite.experiments': 6, 'snake_suite.benchmarks': 6,
+    'snake_suite.cli': 7, 'snake_suite.__main__': 7,
 }
 
 
@@ -210,7 +212,7 @@ PUBLIC = ('snake_suite', 'snake_suite.suite', 'snake_suite.tasks.snake',
           'snake_suite.protocol.envelope', 'snake_suite.physics.energy',
           'snake_suite.agents.gait', 'snake_suite.agents.controllers',
           'snake_suite.agents.ppo', 'snake_suite.models.robot',
-          'snake_suite.reporting.recording')
+          'snake_suite.visualisation.recording')
 
 
 @pytest.mark.parametrize('name', PUBLIC)

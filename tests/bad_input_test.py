@@ -22,7 +22,7 @@ import pytest
 from snake_suite import cli, suite
 from snake_suite.agents import controllers
 from snake_suite.protocol import evaluation, tables
-from snake_suite.reporting import figures
+from snake_suite.visualisation import figures
 
 ROOT = os.geteuid() == 0
 # Root ignores permission bits; nothing can be created under /proc.

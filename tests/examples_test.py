@@ -5,7 +5,7 @@ import pathlib
 
 import numpy as np
 
-from snake_suite.reporting import recording
+from snake_suite.visualisation import recording
 
 EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / 'examples'
 

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
-from snake_suite.reporting import figures
+from snake_suite.visualisation import figures
 
 EDGES = [0.0, 0.03, 0.06, 0.1]
 

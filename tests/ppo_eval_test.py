@@ -10,7 +10,7 @@ from snake_suite import cli
 from snake_suite.agents import ppo
 from snake_suite.experiments import ppo_report
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import ppo_figures
+from snake_suite.visualisation import ppo_figures
 
 
 def _table(velocities, powers, controller='grid'):

@@ -1,4 +1,4 @@
-"""Tests of snake_suite.reporting.recording, replay and video: .rrd files read back."""
+"""Tests of snake_suite.visualisation.recording, replay and video: .rrd files read back."""
 
 import subprocess
 import sys
@@ -10,7 +10,7 @@ from rerun.chunk import RrdReader
 from snake_suite import cli, suite
 from snake_suite.agents import controllers
 from snake_suite.physics import energy
-from snake_suite.reporting import recording, replay, video
+from snake_suite.visualisation import recording, replay, video
 
 STEPS = 20
 SEED = 3

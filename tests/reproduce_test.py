@@ -11,7 +11,7 @@ from snake_suite import cli, suite
 from snake_suite.agents import controllers
 from snake_suite.experiments import claims, reproduce
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import recording, replay
+from snake_suite.visualisation import recording, replay
 
 
 def test_comparison_interpolates_the_envelope_at_the_ppo_speed():

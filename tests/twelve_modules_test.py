@@ -9,7 +9,7 @@ from snake_suite import suite
 from snake_suite.agents import gait, gait_engine, ppo, search
 from snake_suite.agents.ppo import workers
 from snake_suite.protocol import evaluation
-from snake_suite.reporting import ppo_figures, recording
+from snake_suite.visualisation import ppo_figures, recording
 
 TASK_KWARGS = {'n_modules': 12}
 JOINTS = 11

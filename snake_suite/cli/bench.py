@@ -172,7 +172,7 @@ def _ppo(args: argparse.Namespace) -> int:
 
 def _record(args: argparse.Namespace) -> int:
   # Local: recording needs Rerun, which no other benchmark loads.
-  from snake_suite.reporting import recording
+  from snake_suite.visualisation import recording
   result = recording.benchmark(steps=args.steps, repeats=args.repeats,
                                target_velocity=args.target_velocity,
                                per_step_log=args.per_step_log)

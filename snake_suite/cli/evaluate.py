@@ -19,8 +19,8 @@ from snake_suite.cli import arguments
 from snake_suite.experiments import ppo_report
 from snake_suite.protocol import evaluation, unavailable
 from snake_suite.protocol.envelope import lower_envelope
-from snake_suite.reporting import figures, ppo_figures
 from snake_suite.utils import fileio
+from snake_suite.visualisation import figures, ppo_figures
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -7,7 +7,7 @@ import argparse
 from snake_suite.cli import arguments
 from snake_suite.protocol import tables
 from snake_suite.protocol.envelope import DEFAULT_BINS
-from snake_suite.reporting import figures
+from snake_suite.visualisation import figures
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -24,7 +24,7 @@ import rerun as rr
 
 from snake_suite.agents import controllers
 from snake_suite.cli import CommandError, arguments
-from snake_suite.reporting import recording, replay, video
+from snake_suite.visualisation import recording, replay, video
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

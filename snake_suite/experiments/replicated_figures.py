@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from snake_suite.experiments import replicated, shipped_envelope
 from snake_suite.protocol import evaluation, replicates, tables
-from snake_suite.reporting import figures
+from snake_suite.visualisation import figures
 
 __all__ = ['figure3_scales', 'shipped_figure3_scales', 'shipped_extras']
 

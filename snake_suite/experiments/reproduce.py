@@ -59,8 +59,8 @@ from snake_suite.experiments import (
 )
 from snake_suite.protocol import evaluation, tables, unavailable
 from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
-from snake_suite.reporting import figures, ppo_figures
 from snake_suite.utils import fileio, locks
+from snake_suite.visualisation import figures, ppo_figures
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
 HEADLINE_VELOCITY = 0.15  # m/s
@@ -302,7 +302,7 @@ def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
   poses, so no evaluated episode is theirs.
   """
   # Local: recording needs Rerun, which only this stage of reproduce uses.
-  from snake_suite.reporting import recording, replay
+  from snake_suite.visualisation import recording, replay
   episodes = {}
   for v in RECORD_VELOCITIES:
     gait_row = envelope.loc[(envelope['velocity_mps'] - v).abs().idxmin()]

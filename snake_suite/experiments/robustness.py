@@ -39,8 +39,8 @@ from matplotlib.figure import Figure
 from snake_suite.agents import controllers, gait
 from snake_suite.experiments import parallel
 from snake_suite.protocol import evaluation, tables, unavailable
-from snake_suite.reporting import figures, ppo_figures
 from snake_suite.utils import fileio, locks
+from snake_suite.visualisation import figures, ppo_figures
 
 __all__ = ['RESULTS_CSV', 'FIGURE_STEM', 'COLUMNS', 'NOMINAL', 'Settings',
     'FULL', 'QUICK', 'Variant', 'variants', 'best_gait_specs',

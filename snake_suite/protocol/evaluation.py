@@ -327,7 +327,7 @@ _POSE_FIELDS = ('qpos', 'body_pos', 'body_quat', 'head_pos')
 @dataclasses.dataclass(frozen=True, eq=False)  # arrays: no elementwise ==.
 class Trajectory:
   """One simulated episode, step by step: what its recording
-  (`reporting.recording`) and its gait measures (`experiments.claims`) read,
+  (`visualisation.recording`) and its gait measures (`experiments.claims`) read,
   so that an evaluated episode need not be simulated again for them.
 
   T is the number of steps simulated (fewer than asked where it diverged).

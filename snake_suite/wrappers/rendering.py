@@ -8,7 +8,7 @@ is the root entity, so both are in its XML) would change
 artefact stores and `reproduce` checks, and so refuse every shipped table
 and policy although no simulated number would move. The same camera
 renders the Gym adapters' `render()` frames and the videos and montages
-of `reporting.video`.
+of `visualisation.video`.
 
 Rendering needs an OpenGL backend (`MUJOCO_GL`: snake_suite sets 'egl'
 unless set; 'osmesa' also works headless); where none works the functions

@@ -18,7 +18,7 @@ from typing import Iterable, Iterator, Sequence
 import mujoco
 import numpy as np
 
-from snake_suite.reporting import recording
+from snake_suite.visualisation import recording
 
 # The camera and the GL probe live with the Gym adapters' render(), one
 # layer down; re-exported here, where the recording tools look for them.

@@ -18,7 +18,7 @@ from snake_suite import suite
 from snake_suite.agents import gait
 from snake_suite.agents.controllers import Controller
 from snake_suite.protocol import evaluation, tables
-from snake_suite.reporting import ppo_figures, recording, video
+from snake_suite.visualisation import ppo_figures, recording, video
 
 DEFAULT_TARGET_VELOCITY = 0.15  # m/s, the speed of the paper's comparison.
 VIDEO_GAP_PX = 8  # black columns between side-by-side clips (even width).

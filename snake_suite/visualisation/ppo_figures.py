@@ -21,7 +21,7 @@ from snake_suite.protocol.envelope import (
   lower_envelope,
   valid_rows,
 )
-from snake_suite.reporting import figures
+from snake_suite.visualisation import figures
 
 FIGURE5_VELOCITY = 0.25  # m/s, the paper's Figure 5.
 # Gait-equation sets within this of the speed count as "at that speed".
