@@ -12,6 +12,10 @@ layer and those below, never above:
   6  snake_suite.experiments, .benchmarks     the paper's and the suite's
                                               results; speed benchmarks
   7  snake_suite.cli                          the command line
+
+The rendering probe and tracking camera (`snake_suite.visualisation
+.rendering`) import nothing of ours and sit at layer 0, so that the tasks'
+head camera and the Gym adapters' render() ask the one probe.
 """
 
 import ast
@@ -30,6 +34,8 @@ FOLDERS = {'snake_suite': 'snake_suite', 'models': 'snake_suite.models',
 # has no layer until it is given one here.
 LAYERS = {
     'snake_suite.utils': 0, 'snake_suite.models': 0,
+    # The rendering probe and camera: the tasks' head camera asks it too.
+    'snake_suite.visualisation.rendering': 0,
     'snake_suite.physics': 1,
     # The core steps the tasks' copies; beside them, so that either may
     # import the other while the step moves into the core.

@@ -140,7 +140,7 @@ def test_env_creator_config_dict_as_rllib_passes_it():
 
 
 def _rendering_or_skip():
-  from snake_suite.wrappers import rendering
+  from snake_suite.visualisation import rendering
   problem = rendering.rendering_problem()
   if problem:
     pytest.skip(f'no offscreen rendering here: {problem}')

@@ -10,7 +10,7 @@ from rerun.chunk import RrdReader
 from snake_suite import cli, suite
 from snake_suite.agents import controllers
 from snake_suite.physics import energy
-from snake_suite.visualisation import recording, replay, video
+from snake_suite.visualisation import recording, rendering, replay, video
 
 STEPS = 20
 SEED = 3
@@ -346,7 +346,7 @@ def test_replay_errors_are_clear(tmp_path, monkeypatch, capsys):
   for spawning in (['--spawn'], []):  # rerun's default sink is the viewer.
     with pytest.raises(ValueError, match='no display'):
       run_cli(['replay', '--gait', GAIT, *spawning])
-  monkeypatch.setattr(video, 'rendering_problem', lambda: 'no GL here')
+  monkeypatch.setattr(rendering, 'rendering_problem', lambda: 'no GL here')
   assert cli.main(['replay', '--gait', GAIT, '--video',
                    str(tmp_path / 'x.mp4')]) == 2
   assert 'no GL here' in capsys.readouterr().err
@@ -362,7 +362,7 @@ def test_unimportable_controller_is_an_error_not_a_crash(capsys):
 # --- Video and montage (skipped without OpenGL) ------------------------------
 
 def _skip_without_gl():
-  problem = video.rendering_problem()
+  problem = rendering.rendering_problem()
   if problem:
     pytest.skip(problem)
 
@@ -499,9 +499,9 @@ def test_missing_video_writer_says_what_to_install(monkeypatch, tmp_path,
   monkeypatch.setitem(sys.modules, 'imageio_ffmpeg', None)  # import fails.
   problem = video.video_writer_problem()
   assert 'pip install imageio imageio-ffmpeg' in problem
-  with pytest.raises(video.RenderingUnavailableError, match='imageio'):
+  with pytest.raises(rendering.RenderingUnavailableError, match='imageio'):
     video.write_video(tmp_path / 'x.mp4', [], fps=20)
-  monkeypatch.setattr(video, 'rendering_problem', lambda: None)
+  monkeypatch.setattr(rendering, 'rendering_problem', lambda: None)
   assert cli.main(['replay', '--gait', GAIT, '--video',
                    str(tmp_path / 'x.mp4')]) == 2
   assert 'imageio-ffmpeg' in capsys.readouterr().err
@@ -509,9 +509,9 @@ def test_missing_video_writer_says_what_to_install(monkeypatch, tmp_path,
 
 def test_rendering_without_gl_is_a_clear_error(recorded, monkeypatch):
   env, episode, _, _ = recorded
-  monkeypatch.setattr(video, 'rendering_problem',
+  monkeypatch.setattr(rendering, 'rendering_problem',
                       lambda: 'MUJOCO_GL=egl failed; apt-get install libegl1')
-  with pytest.raises(video.RenderingUnavailableError, match='libegl1'):
+  with pytest.raises(rendering.RenderingUnavailableError, match='libegl1'):
     video.render_frames(env, episode, [0])
 
 

@@ -8,6 +8,7 @@ import pytest
 from snake_suite import suite
 from snake_suite.agents import gait, steering
 from snake_suite.tasks import snake, tracking
+from snake_suite.visualisation import rendering
 from snake_suite.wrappers import vector
 from tests.conftest import random_policy
 
@@ -251,15 +252,15 @@ def test_registered_with_the_suite():
 # --- Head camera ---------------------------------------------------------------
 
 def test_head_camera_without_rendering_is_a_clear_error(monkeypatch):
-  monkeypatch.setattr(tracking, 'rendering_problem', lambda: 'no GL here')
+  monkeypatch.setattr(rendering, 'rendering_problem', lambda: 'no GL here')
   with pytest.raises(tracking.HeadCameraUnavailableError,
-                     match='head_camera=True.*no GL here.*MUJOCO_GL'):
+                     match='head_camera=True.*no GL here.*head_camera off'):
     _load('follow_line', head_camera=True)
   assert 'head_camera' not in _load('follow_line').observation_spec()
 
 
 def test_head_camera_sees_the_target():
-  problem = tracking.rendering_problem()
+  problem = rendering.rendering_problem()
   if problem:
     pytest.skip(f'offscreen rendering is unavailable here: {problem}')
   env = _load('follow_line', head_camera=True, episode_steps=3)

@@ -24,7 +24,7 @@ import rerun as rr
 
 from snake_suite.agents import controllers
 from snake_suite.cli import CommandError, arguments
-from snake_suite.visualisation import recording, replay, video
+from snake_suite.visualisation import recording, rendering, replay, video
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -156,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
   if args.montage and len(chosen) > 1:
     raise CommandError('--montage shows one controller.')
   if args.video or args.montage:
-    problem = video.rendering_problem() or (
+    problem = rendering.rendering_problem() or (
         video.video_writer_problem() if args.video else None)
     if problem:
       raise CommandError(problem)

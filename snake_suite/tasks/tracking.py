@@ -32,11 +32,7 @@ target's bearing is taken from the head camera at the module's front end
 from __future__ import annotations
 
 import collections
-import functools
 import math
-import os
-import subprocess
-import sys
 from typing import Callable, Sequence
 
 import mujoco
@@ -45,6 +41,7 @@ from dm_control.composer.observation import observable
 
 from snake_suite.physics import kinematics
 from snake_suite.tasks import snake
+from snake_suite.visualisation import rendering
 
 __all__ = ['TRACKS', 'SET_DISTANCE', 'MIN_DISTANCE', 'MAX_DISTANCE',
     'DISTANCE_RANGE', 'TARGET_SPEED', 'REWARD_MODES', 'TRACK_SPACING',
@@ -55,7 +52,7 @@ __all__ = ['TRACKS', 'SET_DISTANCE', 'MIN_DISTANCE', 'MAX_DISTANCE',
     'CAMERA_ROW', 'LUMINANCE', 'TRACKING_KEYS', 'Track', 'make_track',
     'move_target', 'tracking_reward', 'authors_tracking_reward',
     'tracking_error', 'mean_tracking_error', 'wrap_angle',
-    'rendering_problem', 'HeadCameraUnavailableError', 'TrackTarget',
+    'HeadCameraUnavailableError', 'TrackTarget',
     'follow_line', 'follow_wave', 'follow_zigzag', 'follow_circle',
     'follow_random']
 
@@ -367,42 +364,12 @@ class HeadCameraUnavailableError(RuntimeError):
   """head_camera=True where MuJoCo cannot render offscreen (message: why)."""
 
 
-_PROBE = """
-from dm_control import mujoco
-physics = mujoco.Physics.from_xml_string(
-    '<mujoco><worldbody><geom size="1"/></worldbody></mujoco>')
-assert physics.render(4, 4).shape == (4, 4, 3)
-"""
-
-
-@functools.lru_cache(maxsize=None)
-def rendering_problem() -> str | None:
-  """None where offscreen rendering works here, else why not.
-
-  Probed once per process, in a subprocess with this process's MUJOCO_GL
-  (snake_suite sets 'egl' unless it is set): a missing or broken GL driver
-  can abort a process rather than raise.
-  """
-  try:
-    result = subprocess.run([sys.executable, '-c', _PROBE],
-                            capture_output=True, text=True, timeout=120)
-  except (OSError, subprocess.TimeoutExpired) as e:
-    return f'the rendering probe did not run ({e})'
-  if result.returncode:
-    last = (result.stderr.strip().splitlines() or ['no output'])[-1]
-    return last
-  return None
-
-
 def _require_rendering() -> None:
-  problem = rendering_problem()
+  problem = rendering.rendering_problem()
   if problem:
     raise HeadCameraUnavailableError(
-        'head_camera=True renders the head camera offscreen, which fails '
-        f"here with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {problem}. "
-        "MUJOCO_GL=egl needs libEGL and Mesa (Debian: 'apt-get install "
-        "libegl1 libgl1-mesa-dri'); MUJOCO_GL=osmesa needs libosmesa6 and "
-        'PyOpenGL. Leave head_camera off to run without rendering.')
+        f'head_camera=True renders the head camera offscreen: {problem} '
+        'Leave head_camera off to run without rendering.')
 
 
 # --- The task ---------------------------------------------------------------

@@ -6,7 +6,7 @@ tracks the snake's centre of mass: the model gets no camera, and the
 episode's own simulation is not touched. Rendering needs an OpenGL backend
 (`MUJOCO_GL`, which snake_suite sets to 'egl' unless set); videos need
 imageio with its ffmpeg plugin. Where either is missing, the functions here
-raise `RenderingUnavailableError` saying what to install.
+raise `rendering.RenderingUnavailableError` saying what to install.
 """
 
 from __future__ import annotations
@@ -18,20 +18,7 @@ from typing import Iterable, Iterator, Sequence
 import mujoco
 import numpy as np
 
-from snake_suite.visualisation import recording
-
-# The camera and the GL probe live with the Gym adapters' render(), one
-# layer down; re-exported here, where the recording tools look for them.
-from snake_suite.wrappers.rendering import (  # noqa: F401
-  CAMERA_AZIMUTH,
-  CAMERA_DISTANCE,
-  CAMERA_ELEVATION,
-  HEIGHT,
-  WIDTH,
-  RenderingUnavailableError,
-  rendering_problem,
-  tracking_camera,
-)
+from snake_suite.visualisation import recording, rendering
 
 MONTAGE_INTERVAL_S = 0.15  # s between montage frames, the paper's 3 steps.
 MONTAGE_FRAMES = 8  # frames per montage row.
@@ -51,12 +38,13 @@ def video_writer_problem() -> str | None:
 
 def _require(problem: str | None) -> None:
   if problem:
-    raise RenderingUnavailableError(problem)
+    raise rendering.RenderingUnavailableError(problem)
 
 
 def iter_frames(env, episode: recording.Episode,
-                steps: Sequence[int] | None = None, width: int = WIDTH,
-                height: int = HEIGHT) -> Iterator[np.ndarray]:
+                steps: Sequence[int] | None = None,
+                width: int = rendering.WIDTH,
+                height: int = rendering.HEIGHT) -> Iterator[np.ndarray]:
   """Renders an episode's states from the tracking camera, one at a time.
 
   Args:
@@ -79,7 +67,7 @@ def iter_frames(env, episode: recording.Episode,
   steps = range(episode.steps + 1) if steps is None else list(steps)
   if any(not 0 <= k <= episode.steps for k in steps):
     raise ValueError(f'steps must lie in [0, {episode.steps}].')
-  _require(rendering_problem())
+  _require(rendering.rendering_problem())
   return _frames(env, episode.qpos, steps, width, height)
 
 
@@ -91,7 +79,7 @@ def _frames(env, qpos, steps, width, height) -> Iterator[np.ndarray]:
     model.vis.global_.offwidth = max(width, model.vis.global_.offwidth)
     model.vis.global_.offheight = max(height, model.vis.global_.offheight)
   data = mujoco.MjData(model)
-  camera = tracking_camera(env.physics, env.task.snake)
+  camera = rendering.tracking_camera(env.physics, env.task.snake)
   with mujoco.Renderer(model, height, width) as renderer:
     for k in steps:
       data.qpos[:] = qpos[k]
@@ -101,8 +89,9 @@ def _frames(env, qpos, steps, width, height) -> Iterator[np.ndarray]:
 
 
 def render_frames(env, episode: recording.Episode,
-                  steps: Sequence[int] | None = None, width: int = WIDTH,
-                  height: int = HEIGHT) -> np.ndarray:
+                  steps: Sequence[int] | None = None,
+                  width: int = rendering.WIDTH,
+                  height: int = rendering.HEIGHT) -> np.ndarray:
   """`iter_frames` as one array, shape (len(steps), height, width, 3)."""
   return np.stack(list(iter_frames(env, episode, steps, width, height)))
 

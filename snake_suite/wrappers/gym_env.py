@@ -38,7 +38,7 @@ schedule with `task_kwargs=ppo.workers.TargetSchedule().task_kwargs(i, n)`.
 
 `render_mode='rgb_array'` renders the current state offscreen from
 `rendering.tracking_camera` (no camera is added to the model: see
-`wrappers/rendering.py`); it needs OpenGL (`MUJOCO_GL=egl` headless) and
+`visualisation/rendering.py`); it needs OpenGL (`MUJOCO_GL=egl` headless) and
 raises `rendering.RenderingUnavailableError` saying what to install where
 none works. `close()` may be called any number of times.
 """
@@ -59,7 +59,7 @@ except ImportError as e:  # pragma: no cover - depends on the installation
 
 from snake_suite import suite
 from snake_suite.tasks import snake
-from snake_suite.wrappers import rendering
+from snake_suite.visualisation import rendering
 
 __all__ = ['SnakeGymEnv', 'ENV_IDS', 'ID_NAMESPACE', 'ID_VERSION',
            'RENDER_MODES', 'env_id', 'register_envs']

@@ -10,6 +10,11 @@ and policy although no simulated number would move. The same camera
 renders the Gym adapters' `render()` frames and the videos and montages
 of `visualisation.video`.
 
+`rendering_problem` is the one probe of whether MuJoCo can render
+offscreen here: the videos, `snake-suite replay`, the Gym adapters and the
+tracking tasks' head camera all ask it. The module imports nothing of
+snake_suite, so that the tasks, below the rest of `visualisation`, may.
+
 Rendering needs an OpenGL backend (`MUJOCO_GL`: snake_suite sets 'egl'
 unless set; 'osmesa' also works headless); where none works the functions
 here raise `RenderingUnavailableError` saying what to install.
