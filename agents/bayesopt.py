@@ -70,7 +70,7 @@ import tqdm
 from scipy.stats import qmc
 
 from snake_suite.agents import gait, gait_engine, search
-from snake_suite.protocol import evaluation, replicates
+from snake_suite.protocol import evaluation, replicates, tables
 from snake_suite.utils import locks
 
 KIND = 'bayesopt'
@@ -511,9 +511,9 @@ def _run_studies(out_dir: str, settings: Mapping, *, nthread: int,
          for s in studies):
     return None
   table = results_table(studies, objective)
-  evaluation.write_table(table, os.path.join(out_dir, RESULTS_TABLE))
-  evaluation.write_table(best_per_study(table),
-                         os.path.join(out_dir, BEST_TABLE))
+  tables.write_table(table, os.path.join(out_dir, RESULTS_TABLE))
+  tables.write_table(best_per_study(table),
+                     os.path.join(out_dir, BEST_TABLE))
   return table
 
 
@@ -613,7 +613,7 @@ def results_table(studies, objective: str) -> pd.DataFrame:
           'phase': 'startup' if trial.number < s.n_startup else 'guided'})
   leading = ('study', 'band', 'trial') + tuple(
       gait.PARAMETER_COLUMNS.values())
-  return evaluation.results_table(rows, leading=leading)
+  return tables.results_table(rows, leading=leading)
 
 
 def best_per_study(table: pd.DataFrame) -> pd.DataFrame:

@@ -33,7 +33,7 @@ from mujoco import rollout as mj_rollout
 
 from snake_suite import core
 from snake_suite.agents import gait
-from snake_suite.protocol import evaluation, replicates
+from snake_suite.protocol import evaluation, replicates, tables
 from snake_suite.utils import fileio, locks, timing
 
 __all__ = ['DEFAULT_THREADS', 'DEFAULT_CHUNK', 'CONTROLLER', 'BatchedEngine',
@@ -360,8 +360,8 @@ def evaluate_replicates(params: pd.DataFrame | Mapping,
       path = (None if folder is None
               else folder / REPLICATE_TABLE.format(seed=seed))
       if path is not None and path.exists():
-        rows = evaluation.read_table(path, evaluation.RESULTS_REQUIRED,
-                                     kind='replicate table')
+        rows = tables.read_table(path, tables.RESULTS_REQUIRED,
+                                 kind='replicate table')
       else:
         with BatchedEngine(nthread=nthread, steps=steps, skip=skip,
                            seed=seed, task_kwargs=kwargs,
@@ -370,7 +370,7 @@ def evaluate_replicates(params: pd.DataFrame | Mapping,
                                  allow_out_of_range=allow_out_of_range)
         rows.insert(0, 'replicate', r)
         if path is not None:
-          evaluation.write_table(rows, path)
+          tables.write_table(rows, path)
       frames.append(rows)
   return pd.concat(frames, ignore_index=True)
 

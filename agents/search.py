@@ -45,7 +45,7 @@ import tqdm
 
 import snake_suite
 from snake_suite.agents import gait, gait_engine
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 from snake_suite.utils import fileio, locks
 
 MANIFEST = 'manifest.json'
@@ -436,7 +436,7 @@ def _run_grid(out_dir: str, grid: pd.DataFrame, columns: Sequence[str],
       for k, table in runner.map([chunks[i] for i in todo]):
         table.insert(0, 'grid_index', chunks[todo[k]]['grid_index'].to_numpy())
         check_claimed(out_dir)  # else the write would recreate the folder.
-        evaluation.write_table(table, chunk_path(out_dir, todo[k]))
+        tables.write_table(table, chunk_path(out_dir, todo[k]))
         bar.update(len(table))
     finally:
       bar.close()
@@ -451,9 +451,9 @@ def _run_grid(out_dir: str, grid: pd.DataFrame, columns: Sequence[str],
   if not all(os.path.exists(chunk_path(out_dir, i))
              for i in range(len(chunks))):
     return None
-  table = pd.concat([evaluation.read_table(chunk_path(out_dir, i))
+  table = pd.concat([tables.read_table(chunk_path(out_dir, i))
                      for i in range(len(chunks))], ignore_index=True)
-  evaluation.write_table(table, os.path.join(out_dir, GRID_TABLE))
+  tables.write_table(table, os.path.join(out_dir, GRID_TABLE))
   return table
 
 
@@ -486,7 +486,7 @@ def chunk_problem(path: str, chunk: pd.DataFrame, columns: Sequence[str]
     columns: The chunk file's columns (`chunk_columns`).
   """
   try:
-    table = evaluation.read_table(path)
+    table = tables.read_table(path)
   except (OSError, ValueError) as e:  # pandas' parser errors are ValueErrors.
     return f'unreadable ({type(e).__name__}: {" ".join(str(e).split())})'
   if list(table.columns) != list(columns):

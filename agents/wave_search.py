@@ -286,10 +286,10 @@ def _report(out_dir: str, config: WaveSearchConfig, box: _Box,
   controller = controllers.wave_controller(config.harmonics, vector)
   results = replicates.evaluate(controller.make(), config.target_velocity,
                                 replicates.REPORT, config.steps, config.skip)
-  rows = evaluation.results_table(
+  rows = tables.results_table(
       [{'replicate': r, **res.as_row(controller=controller.spec)}
        for r, res in enumerate(results)], leading=('replicate',))
-  evaluation.write_table(rows, os.path.join(out_dir, REPORT_ROWS))
+  tables.write_table(rows, os.path.join(out_dir, REPORT_ROWS))
   summary = {
       'spec': controller.spec, 'feasible_in_search': bool(feasible[pick]),
       'search': {'velocity_mps': float(velocity[pick]),

@@ -21,7 +21,7 @@ import pytest
 
 from snake_suite import cli, suite
 from snake_suite.agents import controllers
-from snake_suite.protocol import evaluation, tables
+from snake_suite.protocol import tables
 from snake_suite.visualisation import figures
 
 ROOT = os.geteuid() == 0
@@ -389,17 +389,17 @@ API_CASES = [
                      ('os:sep',)), id='spec-not-callable'),
     pytest.param(Api(lambda f: controllers.resolve('ppo:'), ValueError,
                      ("'ppo:'",)), id='spec-ppo-empty'),
-    pytest.param(Api(lambda f: evaluation.read_table(
-        f['truncated_csv_gz'], evaluation.RESULTS_REQUIRED), ValueError,
+    pytest.param(Api(lambda f: tables.read_table(
+        f['truncated_csv_gz'], tables.RESULTS_REQUIRED), ValueError,
         ('{truncated_csv_gz}', 'truncated')), id='read-truncated-gz'),
-    pytest.param(Api(lambda f: evaluation.read_table(
-        f['garbage_csv_gz'], evaluation.RESULTS_REQUIRED), ValueError,
+    pytest.param(Api(lambda f: tables.read_table(
+        f['garbage_csv_gz'], tables.RESULTS_REQUIRED), ValueError,
         ('{garbage_csv_gz}',)), id='read-garbage-gz'),
-    pytest.param(Api(lambda f: evaluation.read_table(
-        f['empty_csv'], evaluation.RESULTS_REQUIRED), ValueError,
+    pytest.param(Api(lambda f: tables.read_table(
+        f['empty_csv'], tables.RESULTS_REQUIRED), ValueError,
         ('{empty_csv}', 'empty')), id='read-empty-file'),
-    pytest.param(Api(lambda f: evaluation.read_table(
-        f['header_csv'], evaluation.RESULTS_REQUIRED), ValueError,
+    pytest.param(Api(lambda f: tables.read_table(
+        f['header_csv'], tables.RESULTS_REQUIRED), ValueError,
         ('{header_csv}', 'no rows')), id='read-header-only'),
     pytest.param(Api(lambda f: tables.table_or_shipped(f['nan_csv'], 'grid'),
                      ValueError, ('{nan_csv}', 'no finite rows')),
@@ -408,7 +408,7 @@ API_CASES = [
                                                        'bayesopt'),
                      ValueError, ('{nostudy_csv}', 'study')),
                  id='table-bo-missing-study'),
-    pytest.param(Api(lambda f: evaluation.check_results_table(
+    pytest.param(Api(lambda f: tables.check_results_table(
         _gait_table(diverged=['maybe'] * 20), 'mine.csv'), ValueError,
         ('mine.csv', 'diverged', "'maybe'")), id='table-diverged-text'),
     pytest.param(Api(lambda f: figures.figure4(
@@ -426,11 +426,11 @@ API_CASES = [
             f['nan_pt']), ValueError, ('{nan_pt}', 'finite')),
         id='load-policy-nan-weights'),
     # Issue 22 (the item in each id).
-    pytest.param(Api(lambda f: evaluation.read_table(
+    pytest.param(Api(lambda f: tables.read_table(
         f['cut_csv'], tables.REQUIRED['bayesopt']), ValueError,
         ('{cut_csv}', 'row 438', '29 of', '32 fields')),
         id='i2-read-cut-mid-row'),
-    pytest.param(Api(lambda f: evaluation.check_results_table(
+    pytest.param(Api(lambda f: tables.check_results_table(
         _gait_table(power_j3_w=-1.0), 'mine.csv'), ValueError,
         ('mine.csv', 'power_j3_w', 'negative', 'row 1')),
         id='i3-table-negative-joint-power'),
@@ -500,7 +500,7 @@ def test_good_tables_load_exactly_as_pandas_reads_them():
     with importlib.resources.as_file(tables.shipped(file)) as path:
       raw = pd.read_csv(path, compression='infer')
       for required in (None, tables.REQUIRED[name]):
-        pd.testing.assert_frame_equal(evaluation.read_table(path, required),
+        pd.testing.assert_frame_equal(tables.read_table(path, required),
                                       raw, check_exact=True)
     pd.testing.assert_frame_equal(tables.load_baseline_table(name), raw,
                                   check_exact=True)

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from snake_suite.agents import GaitEquation, gait, gait_engine
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 
 STEPS, SKIP = 60, 10
 SETS = pd.DataFrame(
@@ -26,7 +26,7 @@ def _dm_env_rows(sets, convention='authors', task_kwargs=None, **kwargs):
     result = evaluation.evaluate(policy, steps=STEPS, skip=SKIP, **kwargs)
     rows.append(result.as_row(gait_engine.CONTROLLER, **params,
                               convention=convention))
-  return evaluation.results_table(
+  return tables.results_table(
       rows, tuple(gait.PARAMETER_COLUMNS.values()) + ('convention',))
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from snake_suite.agents import GaitEquation
 from snake_suite.physics import energy
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 
 STEPS, SKIP = 30, 8
 # A stiff servo without force limit: Euler at 12.5 ms blows up.
@@ -128,12 +128,12 @@ def test_rows_and_tables_round_trip_exactly(tmp_path):
       p_over_floor=12.5, diverged=False, target_velocity_mps=0.15, steps=10,
       skip=2, seed=0)
   row = result.as_row('gait_equation', omega=1.0)
-  table = evaluation.results_table([row, row], leading=('omega',))
+  table = tables.results_table([row, row], leading=('omega',))
   assert list(table.columns) == (['omega'] +
                                  list(evaluation.RESULT_COLUMNS))
   for name in ('t.csv', 't.csv.gz'):
-    evaluation.write_table(table, tmp_path / name)
-    back = evaluation.read_table(tmp_path / name)
+    tables.write_table(table, tmp_path / name)
+    back = tables.read_table(tmp_path / name)
     pd.testing.assert_frame_equal(back, table)
     assert (tmp_path / name).stat().st_mode & 0o777 == 0o644
   # No temporary file is left behind.
@@ -172,10 +172,10 @@ def test_evaluate_profiles_every_joint_of_a_larger_snake(tmp_path):
   assert np.all(np.isfinite(result.power_profile_w))
   assert min(result.power_profile_w) > 0  # every joint works.
   assert sum(result.power_profile_w) == pytest.approx(result.power_w)
-  table = evaluation.results_table([result.as_row('gait_equation')])
+  table = tables.results_table([result.as_row('gait_equation')])
   assert list(table.columns) == list(evaluation.result_columns(11))
-  evaluation.write_table(table, tmp_path / 't.csv')
-  back = evaluation.read_table(tmp_path / 't.csv')
+  tables.write_table(table, tmp_path / 't.csv')
+  back = tables.read_table(tmp_path / 't.csv')
   pd.testing.assert_frame_equal(back, table)
   assert evaluation.table_joints(back.columns) == 11
 

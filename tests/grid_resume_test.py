@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from snake_suite.agents import search
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 
 TINY = {'omega': (1.0, 2.5), 'y': (0.2,), 'amplitude_deg': (60.0, 120.0),
         'lambda_deg': (50.0, 90.0)}  # 8 sets: chunks of 3, 3 and 2.
@@ -53,29 +53,29 @@ def _empty(path):
 
 
 def _nan_power(path):
-  table = evaluation.read_table(path)
+  table = tables.read_table(path)
   assert not table.diverged.any()
   table.loc[1, 'power_w'] = np.nan
-  evaluation.write_table(table, path)
+  tables.write_table(table, path)
 
 
 def _text_in_velocity(path):
-  table = evaluation.read_table(path)
+  table = tables.read_table(path)
   table['velocity_mps'] = table['velocity_mps'].astype(object)
   table.loc[0, 'velocity_mps'] = 'x'
-  evaluation.write_table(table, path)
+  tables.write_table(table, path)
 
 
 def _diverged_garbled(path):
-  table = evaluation.read_table(path)
+  table = tables.read_table(path)
   table['diverged'] = table['diverged'].astype(object)
   table.loc[2, 'diverged'] = 'maybe'
-  evaluation.write_table(table, path)
+  tables.write_table(table, path)
 
 
 def _column_lost(path):
-  evaluation.write_table(evaluation.read_table(path).drop(columns='cot'),
-                         path)
+  tables.write_table(tables.read_table(path).drop(columns='cot'),
+                     path)
 
 
 def _other_chunk(path):
@@ -140,12 +140,12 @@ def test_sound_chunks_are_kept_silently(finished, tmp_path):
   """Diverged rows' NaN figures are results, not damage."""
   out = tmp_path / 'run'
   shutil.copytree(finished, out)
-  table = evaluation.read_table(_chunk(out))
+  table = tables.read_table(_chunk(out))
   metrics = list(evaluation.metric_columns(evaluation.table_joints(
       table.columns)))
   table.loc[0, metrics] = np.nan
   table.loc[0, 'diverged'] = True
-  evaluation.write_table(table, _chunk(out))
+  tables.write_table(table, _chunk(out))
   with warnings.catch_warnings():
     warnings.simplefilter('error')
     result = search.grid_search(str(out), **KW)

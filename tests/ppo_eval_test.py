@@ -9,7 +9,7 @@ import pytest
 from snake_suite import cli
 from snake_suite.agents import ppo
 from snake_suite.experiments import ppo_report
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 from snake_suite.visualisation import ppo_figures
 
 
@@ -74,7 +74,7 @@ def test_evaluate_command_writes_table_figures_and_summary(policy_path,
                       lambda *paths: (grid, bayesopt))
   assert cli.main(['evaluate', str(policy_path), '--out', str(tmp_path),
                    '--targets', '0.15,0.25']) == 0
-  table = evaluation.read_table(tmp_path / ppo_report.RESULTS_CSV)
+  table = tables.read_table(tmp_path / ppo_report.RESULTS_CSV)
   assert len(table) == 2 and table['controller'].iloc[0].startswith('ppo:')
   for name in ('figure3.png', 'figure3.svg', 'figure5.png', 'figure5.svg'):
     assert (tmp_path / name).stat().st_size > 0

@@ -10,7 +10,7 @@ from snake_suite.agents import gait_engine, robust_envelope
 from snake_suite.agents.gait import GaitEquation
 from snake_suite.cli import main
 from snake_suite.experiments import replicated
-from snake_suite.protocol import evaluation, intervals, replicates
+from snake_suite.protocol import evaluation, intervals, replicates, tables
 
 FAST = dict(omega=2.0, y=0.4, amplitude_deg=120.0, lambda_deg=120.0)
 
@@ -166,7 +166,7 @@ def test_replicates_command_runs_and_resumes(tmp_path, capsys):
   summary = json.loads((out / 'summary.json').read_text())
   assert summary['replicates']['k'] == 2
   assert summary['versions']['mujoco']
-  comparison = evaluation.read_table(out / 'comparison.csv')
+  comparison = tables.read_table(out / 'comparison.csv')
   assert set(comparison['scale']) == {'true', 'paper'}
   assert (comparison['replicates'] == 2).all()
   before = (out / 'policies' / 'ppo_pretrained.csv').stat().st_mtime_ns
@@ -194,7 +194,6 @@ def shipped_run(tmp_path_factory):
 
 
 def _use_shipped(monkeypatch, folder):
-  from snake_suite.protocol import tables
   monkeypatch.setattr(tables, 'shipped', lambda name: folder / name)
 
 

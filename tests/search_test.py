@@ -13,7 +13,7 @@ import pytest
 
 from snake_suite import cli
 from snake_suite.agents import bayesopt, gait, search
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import evaluation, tables
 
 STEPS, SKIP = 24, 4
 TINY = {'omega': (1.0, 2.5), 'y': (0.2,), 'amplitude_deg': (60.0, 120.0),
@@ -51,7 +51,7 @@ def test_grid_search_writes_every_set(uninterrupted):
   assert sorted(os.listdir(os.path.join(out, 'chunks'))) == [
       'chunk_00000.csv', 'chunk_00001.csv', 'chunk_00002.csv']
   pd.testing.assert_frame_equal(
-      evaluation.read_table(os.path.join(out, search.GRID_TABLE)), table)
+      tables.read_table(os.path.join(out, search.GRID_TABLE)), table)
 
 
 def test_resumed_grid_equals_uninterrupted(uninterrupted, tmp_path):

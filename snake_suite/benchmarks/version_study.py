@@ -155,7 +155,7 @@ def run_study(targets: Sequence[float] = PAPER_TARGETS,
   policy_rows = replicated.evaluate_policy(policy, name, targets, report,
                                            steps, skip, workers,
                                            progress=progress)
-  gaits = evaluation.read_table(tables.shipped(
+  gaits = tables.read_table(tables.shipped(
       f'replicated_envelope_{STUDY_SCALE}.csv'))
   envelope_rows = gait_engine.evaluate_replicates(
       gaits[list(robust_envelope.PARAMETERS)], report, steps=steps,
@@ -232,9 +232,9 @@ def write(result: StudyResult, out) -> pathlib.Path:
   that folder: comparison.csv, claims.csv, check.csv and summary.json."""
   folder = pathlib.Path(out) / release_label(result.environment)
   folder.mkdir(parents=True, exist_ok=True)
-  evaluation.write_table(result.comparison, folder / 'comparison.csv')
-  evaluation.write_table(result.claims, folder / 'claims.csv')
-  evaluation.write_table(result.check, folder / 'check.csv')
+  tables.write_table(result.comparison, folder / 'comparison.csv')
+  tables.write_table(result.claims, folder / 'claims.csv')
+  tables.write_table(result.check, folder / 'check.csv')
   statuses = result.check['status'].value_counts().to_dict()
   fileio.write_json(folder / SUMMARY, {
       'environment': result.environment, 'protocol': result.protocol,

@@ -17,7 +17,7 @@ import pandas as pd
 from snake_suite.agents import controllers
 from snake_suite.cli import arguments
 from snake_suite.experiments import ppo_report
-from snake_suite.protocol import evaluation, unavailable
+from snake_suite.protocol import evaluation, tables, unavailable
 from snake_suite.protocol.envelope import lower_envelope
 from snake_suite.utils import fileio
 from snake_suite.visualisation import figures, ppo_figures
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                                      envelope, args.seed,
                                      task=arguments.task_spec(args))
   written, notes = unavailable.mark(table, _reasons(table, envelope))
-  evaluation.write_table(written, out / ppo_report.RESULTS_CSV)
+  tables.write_table(written, out / ppo_report.RESULTS_CSV)
   for line in notes:
     print(f'snake-suite evaluate: {line}', file=sys.stderr)
   figures.save_figure(ppo_figures.figure3(table, grid, bayesopt),

@@ -7,7 +7,7 @@ import pathlib
 
 from snake_suite.cli import CommandError, arguments
 from snake_suite.experiments import model_check, validation
-from snake_suite.protocol import evaluation
+from snake_suite.protocol import tables
 from snake_suite.utils import fileio
 
 
@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
   if args.against_authors:
     out = pathlib.Path(args.out)
     sets, bands = validation.per_set(out_dir=out / 'per_set')
-    evaluation.write_table(sets, out / 'per_set.csv')
+    tables.write_table(sets, out / 'per_set.csv')
     print('Per set (their BO\'s seeded initial points, replicated, in '
           'their velocity reading):')
     print(validation.format_per_set(bands))

@@ -22,7 +22,7 @@ from snake_suite.experiments import (
   replicated,
   shipped_envelope,
 )
-from snake_suite.protocol import evaluation, replicates
+from snake_suite.protocol import evaluation, replicates, tables
 from snake_suite.utils import fileio, versions
 
 
@@ -137,7 +137,7 @@ def _paper_claims(args: argparse.Namespace) -> int:
       inputs['policy'], inputs['envelope'],
       controllers.resolve(inputs['spec']).make())
   out = pathlib.Path(args.out)
-  evaluation.write_table(table, out / 'paper_claims.csv')
+  tables.write_table(table, out / 'paper_claims.csv')
   fileio.write_text(out / 'paper_claims.json', json.dumps(
       {'numbers': numbers, 'versions': versions.environment()}, indent=2,
       default=float) + '\n')

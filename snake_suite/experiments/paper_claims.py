@@ -31,7 +31,7 @@ import pandas as pd
 
 from snake_suite.agents import gait_engine
 from snake_suite.experiments import claims, replicated
-from snake_suite.protocol import evaluation, intervals, replicates, tables
+from snake_suite.protocol import intervals, replicates, tables
 
 __all__ = ['bo_against_grid', 'gait_type_difference', 'head_joint',
            'linear_growth', 'measure']
@@ -227,8 +227,8 @@ def shipped_inputs() -> dict:
   if summary is None:
     raise FileNotFoundError('the package ships no replicated run.')
   name = summary['shipped_policy']
-  return {'policy': evaluation.read_table(tables.shipped(
+  return {'policy': tables.read_table(tables.shipped(
       f'replicated_policy_{replicated._safe_name(name)}.csv')),
-          'envelope': evaluation.read_table(tables.shipped(
+          'envelope': tables.read_table(tables.shipped(
               'replicated_envelope_rows_true.csv.gz')),
           'spec': summary['policies'][name]}

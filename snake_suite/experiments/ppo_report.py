@@ -106,7 +106,7 @@ def evaluate_policy(policy, name: str,
           for t in targets]
   rows, kept = zip(*parallel.run_jobs(_evaluate_one, jobs, workers,
                                       'evaluation', 'target', progress))
-  table = evaluation.results_table(rows)
+  table = tables.results_table(rows)
   table['velocity_error_mps'] = (table['velocity_mps']
                                  - table['target_velocity_mps']).abs()
   if envelope is not None and len(envelope):

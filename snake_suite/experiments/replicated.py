@@ -84,7 +84,7 @@ def evaluate_policy(policy, name: str,
           for t in targets for r, seed in enumerate(report.seeds)]
   rows = parallel.run_jobs(_evaluate_one, jobs, workers, 'evaluation',
                            'episode', progress)
-  return evaluation.results_table(rows, leading=('replicate',))
+  return tables.results_table(rows, leading=('replicate',))
 
 
 def _by_replicate(rows: pd.DataFrame, column: str) -> np.ndarray:
@@ -429,34 +429,34 @@ def run_experiment(out, policies: Mapping[str, str],
     for name, spec in {**policies, **variants}.items():
       path = out / POLICY_FOLDER / f'{_safe_name(name)}.csv'
       if path.exists():
-        rows = evaluation.read_table(path, evaluation.RESULTS_REQUIRED,
-                                     kind='policy replicate table')
+        rows = tables.read_table(path, tables.RESULTS_REQUIRED,
+                                 kind='policy replicate table')
       else:
         policy = controllers.resolve(spec).make()
         with _timed(out, f'policy {name}'):
           rows = evaluate_policy(policy, name, targets, report, steps, skip,
                                  workers, progress=progress)
-          evaluation.write_table(rows, path)
+          tables.write_table(rows, path)
       rows_of[name] = rows
       comparisons[name] = {scale: compare(rows, envelopes[scale].report_rows,
                                           scale) for scale in SCALES}
   comparison = pd.concat(
       [t.assign(policy=name) for name, by_scale in comparisons.items()
        for t in by_scale.values()], ignore_index=True)
-  evaluation.write_table(comparison, out / 'comparison.csv')
+  tables.write_table(comparison, out / 'comparison.csv')
   shipped = next(iter(policies))
   claim_table = claims(comparisons[shipped])
-  evaluation.write_table(claim_table, out / 'claims.csv')
+  tables.write_table(claim_table, out / 'claims.csv')
   spreads = pd.concat([seed_spread({n: comparisons[n][scale]
                                     for n in policies}).assign(scale=scale)
                        for scale in SCALES], ignore_index=True)
-  evaluation.write_table(spreads, out / 'seeds.csv')
+  tables.write_table(spreads, out / 'seeds.csv')
   for scale, found in envelopes.items():
-    evaluation.write_table(found.summary, out / f'envelope_{scale}.csv')
+    tables.write_table(found.summary, out / f'envelope_{scale}.csv')
   mapping = scale_mapping({
       **{f'policy {name}': rows_of[name] for name in rows_of},
       'envelope gaits (true scale)': envelopes['true'].report_rows})
-  evaluation.write_table(mapping, out / 'scale_mapping.csv')
+  tables.write_table(mapping, out / 'scale_mapping.csv')
   summary = {
       'policies': dict(policies), 'variants': variants,
       'shipped_policy': shipped,
@@ -570,7 +570,7 @@ def ship(run_dir, folder) -> list[str]:
   for scale, reading in SCALES.items():
     rows = _report_rows(run_dir, reading)
     name = f'replicated_envelope_rows_{scale}.csv.gz'
-    evaluation.write_table(rows, folder / name)
+    tables.write_table(rows, folder / name)
     written.append(name)
   for name in (*summary['policies'], *summary.get('variants', {})):
     target = f'replicated_policy_{_safe_name(name)}.csv'
@@ -587,7 +587,7 @@ def _report_rows(run_dir, reading: str) -> pd.DataFrame:
       p.name[len('replicate_seed'):].split('.')[0]))
   if not files:  # an empty envelope simulates nothing.
     return pd.DataFrame(columns=['replicate', *evaluation.RESULT_COLUMNS])
-  return pd.concat([evaluation.read_table(p) for p in files],
+  return pd.concat([tables.read_table(p) for p in files],
                    ignore_index=True)
 
 
@@ -634,7 +634,7 @@ def check_shipped(workers: int = ppo_report.DEFAULT_WORKERS,
   for scale in SCALES:
     # Read as is: an envelope may be empty (no gait moved forward in the
     # reading), which a results table's validation would refuse.
-    gaits = evaluation.read_table(tables.shipped(
+    gaits = tables.read_table(tables.shipped(
         f'replicated_envelope_{scale}.csv'))
     envelope_rows = gait_engine.evaluate_replicates(
         gaits[list(robust_envelope.PARAMETERS)], report, steps=steps,

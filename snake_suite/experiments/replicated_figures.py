@@ -118,9 +118,9 @@ def shipped_figure3_scales(stem: str,
   files = {f'PPO {name} (shipped)':
            f'replicated_policy_{replicated._safe_name(name)}.csv',
            **dict(extra or {})}
-  policies = {n: evaluation.read_table(tables.shipped(f))
+  policies = {n: tables.read_table(tables.shipped(f))
               for n, f in files.items()}
-  envelopes = {scale: evaluation.read_table(
+  envelopes = {scale: tables.read_table(
       tables.shipped(f'replicated_envelope_{scale}.csv'))
       for scale in replicated.SCALES}
   return figures.save_figure(figure3_scales(policies, envelopes), stem)

@@ -365,8 +365,8 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
           RECORD_VELOCITIES if record else ()))
   envelope, drift = fresh_envelope(artefacts.grid, artefacts.bayesopt,
                                    budget, seed)
-  evaluation.write_table(ppo_rows, out / 'ppo_results.csv')
-  evaluation.write_table(envelope, out / 'envelope_results.csv')
+  tables.write_table(ppo_rows, out / 'ppo_results.csv')
+  tables.write_table(envelope, out / 'envelope_results.csv')
   comparison = comparison_table(ppo_rows, envelope)
   outside = ("PPO's velocity lies outside the gait envelope's range "
              f"[{envelope['velocity_mps'].min():.4f}, "
@@ -375,7 +375,7 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   written, notes = unavailable.mark(comparison, {
       'gait_power_w': outside, 'saving_pct': outside,
       'gait_p_over_floor': outside})
-  evaluation.write_table(written, out / COMPARISON_CSV)
+  tables.write_table(written, out / COMPARISON_CSV)
   for line in notes:
     print(f'{COMPARISON_CSV}: {line}')
 

@@ -278,7 +278,7 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
     written, notes = unavailable.mark(table, {
         column: 'the simulation diverged on this robot, so the episode has '
                 'no figures' for column in _FIGURE_COLUMNS})
-    evaluation.write_table(written, out / RESULTS_CSV)
+    tables.write_table(written, out / RESULTS_CSV)
     figures.save_figure(figure(table), str(out / FIGURE_STEM))
   if diverged.any():
     which = ', '.join(dict.fromkeys(

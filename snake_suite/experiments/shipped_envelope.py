@@ -25,7 +25,7 @@ import pandas as pd
 
 from snake_suite.agents import controllers
 from snake_suite.experiments import ppo_report, replicated
-from snake_suite.protocol import evaluation, replicates, tables
+from snake_suite.protocol import replicates, tables
 from snake_suite.utils import fileio, locks, versions
 
 __all__ = ['envelope_rows', 'protocol', 'run']
@@ -52,7 +52,7 @@ def envelope_rows(scale: str) -> pd.DataFrame:
   if scale not in replicated.SCALES:
     raise ValueError(f'scale must be one of {sorted(replicated.SCALES)}, '
                      f'got {scale!r}.')
-  return evaluation.read_table(
+  return tables.read_table(
       tables.shipped(f'replicated_envelope_rows_{scale}.csv.gz'))
 
 
@@ -95,30 +95,30 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
     for name, spec in policies.items():
       path = folder / f'{replicated._safe_name(name)}.csv'
       if path.exists():
-        rows = evaluation.read_table(path, evaluation.RESULTS_REQUIRED,
-                                     kind='policy replicate table')
+        rows = tables.read_table(path, tables.RESULTS_REQUIRED,
+                                 kind='policy replicate table')
       else:
         policy = controllers.resolve(spec).make()
         rows = replicated.evaluate_policy(
             policy, name, targets, shipped['replicates'], shipped['steps'],
             shipped['skip'], workers, progress=progress)
-        evaluation.write_table(rows, path)
+        tables.write_table(rows, path)
       comparisons[name] = {
           scale: replicated.compare(rows, envelopes[scale], scale)
           for scale in replicated.SCALES}
   comparison = pd.concat(
       [t.assign(policy=name) for name, by_scale in comparisons.items()
        for t in by_scale.values()], ignore_index=True)
-  evaluation.write_table(comparison, out / 'comparison.csv')
+  tables.write_table(comparison, out / 'comparison.csv')
   claim_table = pd.concat(
       [replicated.claims(by_scale, tracked_scale).assign(policy=name)
        for name, by_scale in comparisons.items()], ignore_index=True)
-  evaluation.write_table(claim_table, out / 'claims.csv')
+  tables.write_table(claim_table, out / 'claims.csv')
   spreads = pd.concat(
       [replicated.seed_spread({n: comparisons[n][scale] for n in policies}
                               ).assign(scale=scale)
        for scale in replicated.SCALES], ignore_index=True)
-  evaluation.write_table(spreads, out / 'seeds.csv')
+  tables.write_table(spreads, out / 'seeds.csv')
   summary = {
       'policies': dict(policies), 'tracked_scale': tracked_scale,
       'envelope': 'the shipped replicated run\'s envelope gaits '

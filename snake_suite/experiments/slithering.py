@@ -44,7 +44,7 @@ import pandas as pd
 
 from snake_suite.agents import gait
 from snake_suite.physics import energy
-from snake_suite.protocol import envelope, evaluation
+from snake_suite.protocol import envelope, evaluation, tables
 from snake_suite.utils import fileio
 
 __all__ = ['HU2009', 'VALIDATION_GAIT', 'BUDGETS', 'DOMAIN', 'TASK',
@@ -415,7 +415,7 @@ def validate(out_path: str | pathlib.Path, budget: str = 'default',
   table = pd.DataFrame(rows)
   out_path = pathlib.Path(out_path)
   plot_validation(table, out_path)
-  evaluation.write_table(table, out_path.with_suffix('.csv'))
+  tables.write_table(table, out_path.with_suffix('.csv'))
   return table
 
 

@@ -32,7 +32,7 @@ import pandas as pd
 from snake_suite.agents import steering
 from snake_suite.agents.ppo import policy
 from snake_suite.experiments import robustness, slithering
-from snake_suite.protocol import evaluation, tables
+from snake_suite.protocol import tables
 
 __all__ = ['STAGES', 'REFERENCE', 'RTOL', 'TRACKING_CONTROLLERS',
     'tracking_table', 'robustness_table', 'wheelless_tables', 'run_stages',
@@ -95,7 +95,7 @@ def run_stages(out: str | pathlib.Path, stages=STAGES,
     else:
       result.update(wheelless_tables(out))
   for name, table in result.items():
-    evaluation.write_table(table, out / f'{name}.csv')
+    tables.write_table(table, out / f'{name}.csv')
   return result
 
 

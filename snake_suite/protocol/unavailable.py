@@ -8,7 +8,7 @@ column says why, and `mark` returns one line per column for the command
 to print, so nothing goes unsaid.
 
 'n/a' is one of pandas' default missing-value strings, so `pd.read_csv`
-(and `evaluation.read_table`) reads the cell back as NaN: every reader sees
+(and `tables.read_table`) reads the cell back as NaN: every reader sees
 the same numbers as before. A table without NaN in those columns is
 returned unchanged (no `notes` column), so such files keep their bytes.
 """
