@@ -1,4 +1,4 @@
-"""PPO for the snake tasks: the policy and its update (`policy`), the
+"""PPO for the snake tasks: the policy and its update (`algorithm`), the
 training loop (`train`), the parallel environment copies (`workers`) and
 the constrained objective's pieces (`lagrangian`: PPO-Lagrangian).
 
@@ -7,7 +7,7 @@ the constrained objective's pieces (`lagrangian`: PPO-Lagrangian).
 """
 
 from snake_suite.agents.ppo import lagrangian, train, workers
-from snake_suite.agents.ppo.policy import (
+from snake_suite.agents.ppo.algorithm import (
     ACT_DIM,
     CHECKPOINT_FORMAT,
     OBS_DIM,

@@ -38,7 +38,7 @@ import torch
 import tqdm
 
 from snake_suite.agents import search
-from snake_suite.agents.ppo import lagrangian, policy, ray_rollouts, workers
+from snake_suite.agents.ppo import algorithm, lagrangian, ray_rollouts, workers
 from snake_suite.tasks import snake
 from snake_suite.utils import fileio, locks
 
@@ -65,21 +65,21 @@ LAGRANGIAN_LOG_FIELDS = ('lagrange_multiplier', 'lagrange_multiplier_max',
                          'cost_explained_variance')
 
 
-def log_fields(config: policy.PPOConfig) -> tuple[str, ...]:
+def log_fields(config: algorithm.PPOConfig) -> tuple[str, ...]:
   """The columns of a run's log.csv (and its log rows' keys)."""
   if config.objective == 'lagrangian':
     return LOG_FIELDS + LAGRANGIAN_LOG_FIELDS
   return LOG_FIELDS
 
 
-def _env_spec(config: policy.PPOConfig) -> workers.EnvSpec:
+def _env_spec(config: algorithm.PPOConfig) -> workers.EnvSpec:
   return workers.EnvSpec(
       config.domain, config.task,
       tuple(sorted({**config.task_kwargs,
                     'episode_steps': config.episode_steps}.items())))
 
 
-def target_schedule(config: policy.PPOConfig) -> workers.TargetSchedule:
+def target_schedule(config: algorithm.PPOConfig) -> workers.TargetSchedule:
   return workers.TargetSchedule(
       config.schedule, config.warmup_episodes, config.warmup_velocity)
 
@@ -92,7 +92,7 @@ class Trainer:
     state: A loaded checkpoint to resume from, or None for a fresh run.
   """
 
-  def __init__(self, config: policy.PPOConfig,
+  def __init__(self, config: algorithm.PPOConfig,
                state: dict[str, Any] | None = None):
     self.config = config
     # Thread count first: results (even of the orthogonal init) depend on it.
@@ -101,11 +101,11 @@ class Trainer:
     self.generator = torch.Generator().manual_seed(config.seed)
     self.observation_keys, self.obs_dim, self.act_dim = (
         _env_spec(config).layout())
-    self.agent = policy.Agent(config, self.obs_dim, self.act_dim)
+    self.agent = algorithm.Agent(config, self.obs_dim, self.act_dim)
     self.optimizer = torch.optim.Adam(self.agent.parameters(),
                                       lr=config.learning_rate, eps=1e-5)
-    self.obs_rms = policy.RunningMeanStd((self.obs_dim,))
-    self.ret_rms = policy.RunningMeanStd(())
+    self.obs_rms = algorithm.RunningMeanStd((self.obs_dim,))
+    self.ret_rms = algorithm.RunningMeanStd(())
     self.update = 0
     self.global_step = 0
     self.episodes = 0
@@ -149,13 +149,13 @@ class Trainer:
         'observation_keys': list(self.observation_keys),
     }
     if self.lagrangian:
-      state['lagrangian'] = policy.tensor_tree(
+      state['lagrangian'] = algorithm.tensor_tree(
           {'targets': self.multiplier_targets,
            'multipliers': self.multipliers})
     rollout = (self._rollout_state() if self._workers is not None
                else self._resume)
     if rollout is not None:
-      state['rollout'] = policy.tensor_tree(rollout)
+      state['rollout'] = algorithm.tensor_tree(rollout)
     return state
 
   def _rollout_state(self) -> dict[str, Any]:
@@ -186,13 +186,13 @@ class Trainer:
     self.elapsed = float(state['elapsed'])
     self.log = [dict(row) for row in state['log']]
     if self.lagrangian:
-      saved = policy.numpy_tree(state['lagrangian'])
+      saved = algorithm.numpy_tree(state['lagrangian'])
       if not np.array_equal(saved['targets'], self.multiplier_targets):
         raise ValueError(f"saved multipliers of targets {saved['targets']}, "
                          f'the config has {self.multiplier_targets}')
       self.multipliers = saved['multipliers'].astype(np.float64)
     if 'rollout' in state:
-      rollout = policy.numpy_tree(state['rollout'])
+      rollout = algorithm.numpy_tree(state['rollout'])
       shape = (self.config.num_envs, self.obs_dim)
       if rollout['obs'].shape != shape:
         raise ValueError(f"saved observations {rollout['obs'].shape}, the "
@@ -205,14 +205,14 @@ class Trainer:
     """Normalises (updating the statistics) and samples actions."""
     if self.config.norm_obs:
       self.obs_rms.update(obs)
-    nobs = torch.from_numpy(policy.normalize_obs(obs, self.obs_rms, self.config))
+    nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms, self.config))
     with torch.no_grad():
       action, logprob, _, value = self.agent.get_action_and_value(
           nobs, generator=self.generator)
     return nobs, action, logprob, value.view(-1)
 
   def _value(self, obs: np.ndarray) -> np.ndarray:
-    nobs = torch.from_numpy(policy.normalize_obs(obs, self.obs_rms, self.config))
+    nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms, self.config))
     with torch.no_grad():
       return self.agent.get_value(nobs).view(-1).numpy().astype(np.float64)
 
@@ -305,7 +305,7 @@ class Trainer:
 
   def _cost_value(self, obs: np.ndarray) -> np.ndarray:
     """V_c of raw observations, as `_value` reads V."""
-    nobs = torch.from_numpy(policy.normalize_obs(obs, self.obs_rms,
+    nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms,
                                                  self.config))
     with torch.no_grad():
       return self.agent.get_cost_value(nobs).view(-1).numpy().astype(
@@ -330,7 +330,7 @@ class Trainer:
       self._episode_returns += raw_rewards[step]
       finished_returns.extend(self._episode_returns[last])
       self._episode_returns[last] = 0.0
-    advantages, returns = policy.compute_gae(
+    advantages, returns = algorithm.compute_gae(
         rewards, values.numpy().astype(np.float64), ends, discounts,
         final_values, next_value, c.gamma, c.gae_lambda)
     batch = {
@@ -361,7 +361,7 @@ class Trainer:
     then each target's multiplier from the |v̄ - v_t| of its episodes that
     ended in the rollout, then each sample's multiplier, after that step."""
     c = self.config
-    cost_advantages, cost_returns = policy.compute_gae(
+    cost_advantages, cost_returns = algorithm.compute_gae(
         velocity_error, cost_values, ends, discounts, final_cost_values,
         next_cost_value, c.gamma, c.gae_lambda)
     errors, episode_targets = [], []
@@ -451,7 +451,7 @@ class Trainer:
           self.optimizer.param_groups[0]['lr'] = frac * c.learning_rate
         batch, stats = self.collect()
         collected = time.perf_counter()
-        losses = policy.ppo_update(self.agent, self.optimizer, batch, c,
+        losses = algorithm.ppo_update(self.agent, self.optimizer, batch, c,
                                 self.generator)
         done = time.perf_counter()
         self.update += 1
@@ -476,7 +476,7 @@ class Trainer:
           _append_csv(out_dir / LOG_CSV, self.log[-1], self.log_fields)
           if (self.update % c.checkpoint_every == 0
               or self.update == c.num_updates):
-            policy.save_checkpoint(out_dir / CHECKPOINT, unsaved)
+            algorithm.save_checkpoint(out_dir / CHECKPOINT, unsaved)
             unsaved = None
         if on_update is not None:
           on_update(self)
@@ -486,7 +486,7 @@ class Trainer:
       # Ctrl-C mid-update: the updates done since the last checkpoint are
       # kept; the interrupted one is redone on resume.
       if unsaved is not None:
-        policy.save_checkpoint(out_dir / CHECKPOINT, unsaved)
+        algorithm.save_checkpoint(out_dir / CHECKPOINT, unsaved)
       raise
     finally:
       bar.close()
@@ -636,7 +636,7 @@ def log_to_tensorboard(writer, row: dict[str, float]) -> None:
       writer.add_scalar(tag, row[key], step)
 
 
-def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
+def run(config: algorithm.PPOConfig, out_dir: str | pathlib.Path,
         overrides: dict[str, Any] | None = None, progress: bool = True,
         command: str | None = None, tensorboard: bool = False) -> Trainer:
   """Starts or resumes the run in `out_dir`; returns the finished Trainer.
@@ -653,7 +653,7 @@ def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
 
   Raises:
     ImportError: tensorboard asked for and not installed (before any work).
-    policy.CheckpointError: Unreadable or incompatible checkpoint, or overrides
+    algorithm.CheckpointError: Unreadable or incompatible checkpoint, or overrides
       that contradict it.
     locks.FolderLockedError: Another run holds `out_dir`.
   """
@@ -664,7 +664,7 @@ def run(config: policy.PPOConfig, out_dir: str | pathlib.Path,
     return _run(config, out_dir, overrides, progress, command, tensorboard)
 
 
-def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
+def _run(config: algorithm.PPOConfig, out_dir: pathlib.Path,
          overrides: dict[str, Any] | None, progress: bool,
          command: str | None, tensorboard: bool = False) -> Trainer:
   """`run` in a folder whose lock this process holds."""
@@ -674,13 +674,13 @@ def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
   fileio.remove_torn_writes(out_dir)
   state = None
   if checkpoint.exists():
-    state = policy.load_checkpoint(checkpoint)
+    state = algorithm.load_checkpoint(checkpoint)
     saved = state['config']
     for key, value in (overrides or {}).items():
       if key in RESUMABLE_OVERRIDES:
         setattr(saved, key, value)
       elif getattr(saved, key) != value:
-        raise policy.CheckpointError(
+        raise algorithm.CheckpointError(
             f'{checkpoint}: saved run has {key}={getattr(saved, key)!r}, '
             f'the command asks for {value!r}; use another --out or drop '
             'the flag.')
@@ -688,12 +688,12 @@ def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
     for key in ('agent', 'optimizer', 'ret_rms', 'rng', 'update',
                 'global_step', 'episodes', 'elapsed', 'log'):
       if key not in state:
-        raise policy.CheckpointError(f'{checkpoint}: not a training checkpoint '
+        raise algorithm.CheckpointError(f'{checkpoint}: not a training checkpoint '
                                   f'(no {key!r}).')
   try:
     trainer = Trainer(config, state)
   except (RuntimeError, ValueError, KeyError, TypeError) as e:
-    raise policy.CheckpointError(f'{checkpoint}: does not fit this code '
+    raise algorithm.CheckpointError(f'{checkpoint}: does not fit this code '
                               f'({type(e).__name__}: {e}).') from e
   if state is not None:
     # Updates after the last checkpoint were lost with the process.
@@ -729,6 +729,6 @@ def _run(config: policy.PPOConfig, out_dir: pathlib.Path,
              'model_sha256': search.model_sha256(config.episode_steps,
                                                  config.seed, None),
              'load_average_at_end': list(os.getloadavg())}
-  policy.export_policy(trainer.state_dict(), out_dir, summary)
+  algorithm.export_policy(trainer.state_dict(), out_dir, summary)
   return trainer
 
