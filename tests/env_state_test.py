@@ -3,7 +3,7 @@
 import numpy as np
 
 from snake_suite import suite
-from snake_suite.agents.ppo import algorithm, workers
+from snake_suite.agents.ppo import checkpoints, workers
 
 OPTIONS = {'episode_steps': 30, 'mass_scale': (0.6, 1.4),
            'floor_friction': (0.7, 1.2), 'wheel_hinge_damping': (0.1, 0.3),
@@ -17,7 +17,8 @@ def test_restore_puts_the_drawn_robot_back():
   for action in actions[:6]:
     env.step(action)
   # Through a checkpoint's round trip (tensors and back), as PPO saves it.
-  saved = algorithm.numpy_tree(algorithm.tensor_tree(workers.env_state(env)))
+  saved = checkpoints.numpy_tree(
+      checkpoints.tensor_tree(workers.env_state(env)))
   other = suite.load('snake', 'track_velocity', {**OPTIONS, 'random': 99})
   workers.restore_env_state(other, saved)
   assert other.task.episode_parameters == env.task.episode_parameters

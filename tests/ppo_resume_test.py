@@ -63,9 +63,9 @@ def test_worker_state_round_trip_steps_on_bit_for_bit(num_workers):
       pool.step(a)
     # Through a weights_only file, as in a checkpoint.
     buffer = io.BytesIO()
-    torch.save(ppo.algorithm.tensor_tree(pool.state_dict()), buffer)
+    torch.save(ppo.checkpoints.tensor_tree(pool.state_dict()), buffer)
     buffer.seek(0)
-    state = ppo.algorithm.numpy_tree(torch.load(buffer, weights_only=True))
+    state = ppo.checkpoints.numpy_tree(torch.load(buffer, weights_only=True))
     # Another seed and first episode: the state overrides both.
     with workers.RolloutWorkers(spec, num_workers, 2, seed=9,
                                 first_episode=40,
@@ -114,10 +114,10 @@ def test_trainer_resumed_from_a_checkpoint_matches_an_uninterrupted_one(
 _KILLED_RUN = """
 import json, os, signal, sys
 from snake_suite.agents import ppo
-from snake_suite.agents.ppo import algorithm, workers
+from snake_suite.agents.ppo import checkpoints, workers
 out, overrides, after, steps = sys.argv[1:]
 after, steps = int(after), int(steps)
-save, step, armed = algorithm.save_checkpoint, workers.RolloutWorkers.step, []
+save, step, armed = checkpoints.save_checkpoint, workers.RolloutWorkers.step, []
 
 def die():
   os.kill(os.getpid(), signal.SIGKILL)
@@ -136,7 +136,7 @@ def step_or_die(self, actions):
     armed[0] -= 1
   return step(self, actions)
 
-algorithm.save_checkpoint = save_and_arm
+checkpoints.save_checkpoint = save_and_arm
 workers.RolloutWorkers.step = step_or_die
 ppo.train.run(ppo.PPOConfig(**json.loads(overrides)), out, progress=False)
 """

@@ -237,7 +237,7 @@ def test_policy_is_deterministic_and_in_range(tmp_path):
 
 
 def test_load_pretrained_missing_file_is_a_clear_error(monkeypatch):
-  monkeypatch.setattr(ppo.algorithm, 'PRETRAINED_POLICY', 'no_such_policy.pt')
+  monkeypatch.setattr(ppo.checkpoints, 'PRETRAINED_POLICY', 'no_such_policy.pt')
   with pytest.raises(FileNotFoundError, match='no_such_policy.pt'):
     ppo.load_pretrained()
 

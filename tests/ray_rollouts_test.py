@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from snake_suite.agents.ppo import algorithm, ray_rollouts, train
+from snake_suite.agents.ppo import checkpoints, ray_rollouts, train
+from snake_suite.agents.ppo.config import PPOConfig
 
 ray = pytest.importorskip('ray')
 
@@ -24,7 +25,7 @@ def local_cluster():
 
 
 def _train(tmp: pathlib.Path, **overrides) -> train.Trainer:
-  trainer = train.Trainer(algorithm.PPOConfig(**{**TINY, **overrides}))
+  trainer = train.Trainer(PPOConfig(**{**TINY, **overrides}))
   tmp.mkdir(parents=True)
   trainer.train(tmp, progress=False)
   return trainer
@@ -50,34 +51,34 @@ def test_same_seed_and_actors_give_the_same_weights(tmp_path):
 
 def test_resume_from_a_checkpoint_continues_exactly(tmp_path):
   whole = _train(tmp_path / 'whole')
-  part = train.Trainer(algorithm.PPOConfig(**TINY))
+  part = train.Trainer(PPOConfig(**TINY))
   (tmp_path / 'part').mkdir()
   part.train(tmp_path / 'part', progress=False, until_update=1)
-  state = algorithm.load_checkpoint(tmp_path / 'part' / train.CHECKPOINT)
-  resumed = train.Trainer(algorithm.PPOConfig(**TINY), state=state)
+  state = checkpoints.load_checkpoint(tmp_path / 'part' / train.CHECKPOINT)
+  resumed = train.Trainer(PPOConfig(**TINY), state=state)
   resumed.train(tmp_path / 'part', progress=False)
   assert _equal(whole, resumed)
 
 
 def test_a_ray_checkpoint_resumed_locally_is_refused(tmp_path):
-  part = train.Trainer(algorithm.PPOConfig(**TINY))
+  part = train.Trainer(PPOConfig(**TINY))
   (tmp_path / 'part').mkdir()
   part.train(tmp_path / 'part', progress=False, until_update=1)
-  state = algorithm.load_checkpoint(tmp_path / 'part' / train.CHECKPOINT)
-  local = train.Trainer(algorithm.PPOConfig(**{**TINY, 'executor': 'local'}),
+  state = checkpoints.load_checkpoint(tmp_path / 'part' / train.CHECKPOINT)
+  local = train.Trainer(PPOConfig(**{**TINY, 'executor': 'local'}),
                         state=state)
   with pytest.raises(ValueError, match='resume this run with executor ray'):
     local.train(tmp_path / 'part', progress=False)
 
 
 def test_more_actors_than_cpus_is_refused_not_hung():
-  trainer = train.Trainer(algorithm.PPOConfig(**{**TINY, 'num_workers': 3}))
+  trainer = train.Trainer(PPOConfig(**{**TINY, 'num_workers': 3}))
   with pytest.raises(ValueError, match='has 2 CPUs; 3 rollout actors'):
     trainer.make_workers()
 
 
 def test_ray_needs_actors():
   with pytest.raises(ValueError, match='num_workers >= 1'):
-    algorithm.PPOConfig(**{**TINY, 'num_workers': 0})
+    PPOConfig(**{**TINY, 'num_workers': 0})
   with pytest.raises(ValueError, match='executor'):
-    algorithm.PPOConfig(**{**TINY, 'executor': 'slurm'})
+    PPOConfig(**{**TINY, 'executor': 'slurm'})

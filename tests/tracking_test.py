@@ -345,7 +345,7 @@ def test_an_exported_tracking_policy_reads_the_target(tmp_path):
       episode_steps=10, warmup_episodes=0)
   trainer = ppo.train.Trainer(config)
   trainer.train(progress=False)
-  path = ppo.algorithm.export_policy(trainer.state_dict(), tmp_path, {})
+  path = ppo.checkpoints.export_policy(trainer.state_dict(), tmp_path, {})
   loaded = ppo.load_policy(path)
   assert loaded.observation_keys == trainer.observation_keys
   env = suite.load('snake', 'follow_line', {'random': 0})

@@ -10,7 +10,7 @@ from dm_control import mjcf
 from snake_suite import suite
 from snake_suite.agents import gait
 from snake_suite.agents.ppo import train
-from snake_suite.agents.ppo.algorithm import PPOConfig
+from snake_suite.agents.ppo.config import PPOConfig
 from snake_suite.experiments import slithering
 from snake_suite.models import robot
 from snake_suite.models.arena import Floor

@@ -36,6 +36,7 @@ import torch
 
 from snake_suite.agents import search
 from snake_suite.agents.ppo import algorithm, workers
+from snake_suite.agents.ppo.config import PPOConfig
 from snake_suite.tasks import snake
 
 __all__ = ['RolloutActor', 'RayRolloutWorkers', 'init_ray']
@@ -92,7 +93,7 @@ class RolloutActor:
   def __init__(self, group_args: tuple, config: dict[str, Any], obs_dim: int,
                act_dim: int, actor_seed: int):
     torch.set_num_threads(1)
-    self._config = algorithm.PPOConfig.from_dict(config)
+    self._config = PPOConfig.from_dict(config)
     self._group = workers.EnvGroup(*group_args)
     self._agent = algorithm.Agent(self._config, obs_dim, act_dim)
     self._obs_rms = algorithm.RunningMeanStd((obs_dim,))
@@ -188,7 +189,7 @@ class RayRolloutWorkers:
   def __init__(self, spec: workers.EnvSpec, num_workers: int,
                envs_per_worker: int, seed: int, first_episode: int,
                target_schedule: workers.TargetSchedule | None, nthread: int,
-               config: algorithm.PPOConfig, obs_dim: int, act_dim: int,
+               config: PPOConfig, obs_dim: int, act_dim: int,
                address: str | None = None):
     if num_workers < 1:
       raise ValueError(f'the Ray executor needs num_workers >= 1 actors, got '
@@ -235,7 +236,8 @@ class RayRolloutWorkers:
   def reset(self) -> np.ndarray:
     return np.concatenate(self._all('reset'))
 
-  def rollout(self, agent: algorithm.Agent, obs_rms: algorithm.RunningMeanStd,
+  def rollout(self, agent: algorithm.Agent,
+              obs_rms: algorithm.RunningMeanStd,
               num_steps: int) -> dict[str, Any]:
     """Every actor's rollout under `agent`, joined over the copy axis.
 

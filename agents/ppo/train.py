@@ -38,7 +38,14 @@ import torch
 import tqdm
 
 from snake_suite.agents import search
-from snake_suite.agents.ppo import algorithm, lagrangian, ray_rollouts, workers
+from snake_suite.agents.ppo import (
+  algorithm,
+  checkpoints,
+  lagrangian,
+  ray_rollouts,
+  workers,
+)
+from snake_suite.agents.ppo.config import PPOConfig
 from snake_suite.tasks import snake
 from snake_suite.utils import fileio, locks
 
@@ -65,21 +72,21 @@ LAGRANGIAN_LOG_FIELDS = ('lagrange_multiplier', 'lagrange_multiplier_max',
                          'cost_explained_variance')
 
 
-def log_fields(config: algorithm.PPOConfig) -> tuple[str, ...]:
+def log_fields(config: PPOConfig) -> tuple[str, ...]:
   """The columns of a run's log.csv (and its log rows' keys)."""
   if config.objective == 'lagrangian':
     return LOG_FIELDS + LAGRANGIAN_LOG_FIELDS
   return LOG_FIELDS
 
 
-def _env_spec(config: algorithm.PPOConfig) -> workers.EnvSpec:
+def _env_spec(config: PPOConfig) -> workers.EnvSpec:
   return workers.EnvSpec(
       config.domain, config.task,
       tuple(sorted({**config.task_kwargs,
                     'episode_steps': config.episode_steps}.items())))
 
 
-def target_schedule(config: algorithm.PPOConfig) -> workers.TargetSchedule:
+def target_schedule(config: PPOConfig) -> workers.TargetSchedule:
   return workers.TargetSchedule(
       config.schedule, config.warmup_episodes, config.warmup_velocity)
 
@@ -92,7 +99,7 @@ class Trainer:
     state: A loaded checkpoint to resume from, or None for a fresh run.
   """
 
-  def __init__(self, config: algorithm.PPOConfig,
+  def __init__(self, config: PPOConfig,
                state: dict[str, Any] | None = None):
     self.config = config
     # Thread count first: results (even of the orthogonal init) depend on it.
@@ -149,13 +156,13 @@ class Trainer:
         'observation_keys': list(self.observation_keys),
     }
     if self.lagrangian:
-      state['lagrangian'] = algorithm.tensor_tree(
+      state['lagrangian'] = checkpoints.tensor_tree(
           {'targets': self.multiplier_targets,
            'multipliers': self.multipliers})
     rollout = (self._rollout_state() if self._workers is not None
                else self._resume)
     if rollout is not None:
-      state['rollout'] = algorithm.tensor_tree(rollout)
+      state['rollout'] = checkpoints.tensor_tree(rollout)
     return state
 
   def _rollout_state(self) -> dict[str, Any]:
@@ -186,13 +193,13 @@ class Trainer:
     self.elapsed = float(state['elapsed'])
     self.log = [dict(row) for row in state['log']]
     if self.lagrangian:
-      saved = algorithm.numpy_tree(state['lagrangian'])
+      saved = checkpoints.numpy_tree(state['lagrangian'])
       if not np.array_equal(saved['targets'], self.multiplier_targets):
         raise ValueError(f"saved multipliers of targets {saved['targets']}, "
                          f'the config has {self.multiplier_targets}')
       self.multipliers = saved['multipliers'].astype(np.float64)
     if 'rollout' in state:
-      rollout = algorithm.numpy_tree(state['rollout'])
+      rollout = checkpoints.numpy_tree(state['rollout'])
       shape = (self.config.num_envs, self.obs_dim)
       if rollout['obs'].shape != shape:
         raise ValueError(f"saved observations {rollout['obs'].shape}, the "
@@ -205,14 +212,16 @@ class Trainer:
     """Normalises (updating the statistics) and samples actions."""
     if self.config.norm_obs:
       self.obs_rms.update(obs)
-    nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms, self.config))
+    nobs = torch.from_numpy(
+        algorithm.normalize_obs(obs, self.obs_rms, self.config))
     with torch.no_grad():
       action, logprob, _, value = self.agent.get_action_and_value(
           nobs, generator=self.generator)
     return nobs, action, logprob, value.view(-1)
 
   def _value(self, obs: np.ndarray) -> np.ndarray:
-    nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms, self.config))
+    nobs = torch.from_numpy(
+        algorithm.normalize_obs(obs, self.obs_rms, self.config))
     with torch.no_grad():
       return self.agent.get_value(nobs).view(-1).numpy().astype(np.float64)
 
@@ -306,7 +315,7 @@ class Trainer:
   def _cost_value(self, obs: np.ndarray) -> np.ndarray:
     """V_c of raw observations, as `_value` reads V."""
     nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms,
-                                                 self.config))
+                                                    self.config))
     with torch.no_grad():
       return self.agent.get_cost_value(nobs).view(-1).numpy().astype(
           np.float64)
@@ -452,7 +461,7 @@ class Trainer:
         batch, stats = self.collect()
         collected = time.perf_counter()
         losses = algorithm.ppo_update(self.agent, self.optimizer, batch, c,
-                                self.generator)
+                                      self.generator)
         done = time.perf_counter()
         self.update += 1
         self.global_step += c.batch_size
@@ -476,7 +485,7 @@ class Trainer:
           _append_csv(out_dir / LOG_CSV, self.log[-1], self.log_fields)
           if (self.update % c.checkpoint_every == 0
               or self.update == c.num_updates):
-            algorithm.save_checkpoint(out_dir / CHECKPOINT, unsaved)
+            checkpoints.save_checkpoint(out_dir / CHECKPOINT, unsaved)
             unsaved = None
         if on_update is not None:
           on_update(self)
@@ -486,7 +495,7 @@ class Trainer:
       # Ctrl-C mid-update: the updates done since the last checkpoint are
       # kept; the interrupted one is redone on resume.
       if unsaved is not None:
-        algorithm.save_checkpoint(out_dir / CHECKPOINT, unsaved)
+        checkpoints.save_checkpoint(out_dir / CHECKPOINT, unsaved)
       raise
     finally:
       bar.close()
@@ -636,7 +645,7 @@ def log_to_tensorboard(writer, row: dict[str, float]) -> None:
       writer.add_scalar(tag, row[key], step)
 
 
-def run(config: algorithm.PPOConfig, out_dir: str | pathlib.Path,
+def run(config: PPOConfig, out_dir: str | pathlib.Path,
         overrides: dict[str, Any] | None = None, progress: bool = True,
         command: str | None = None, tensorboard: bool = False) -> Trainer:
   """Starts or resumes the run in `out_dir`; returns the finished Trainer.
@@ -653,8 +662,8 @@ def run(config: algorithm.PPOConfig, out_dir: str | pathlib.Path,
 
   Raises:
     ImportError: tensorboard asked for and not installed (before any work).
-    algorithm.CheckpointError: Unreadable or incompatible checkpoint, or overrides
-      that contradict it.
+    checkpoints.CheckpointError: Unreadable or incompatible checkpoint, or
+      overrides that contradict it.
     locks.FolderLockedError: Another run holds `out_dir`.
   """
   out_dir = pathlib.Path(out_dir)
@@ -664,7 +673,7 @@ def run(config: algorithm.PPOConfig, out_dir: str | pathlib.Path,
     return _run(config, out_dir, overrides, progress, command, tensorboard)
 
 
-def _run(config: algorithm.PPOConfig, out_dir: pathlib.Path,
+def _run(config: PPOConfig, out_dir: pathlib.Path,
          overrides: dict[str, Any] | None, progress: bool,
          command: str | None, tensorboard: bool = False) -> Trainer:
   """`run` in a folder whose lock this process holds."""
@@ -674,13 +683,13 @@ def _run(config: algorithm.PPOConfig, out_dir: pathlib.Path,
   fileio.remove_torn_writes(out_dir)
   state = None
   if checkpoint.exists():
-    state = algorithm.load_checkpoint(checkpoint)
+    state = checkpoints.load_checkpoint(checkpoint)
     saved = state['config']
     for key, value in (overrides or {}).items():
       if key in RESUMABLE_OVERRIDES:
         setattr(saved, key, value)
       elif getattr(saved, key) != value:
-        raise algorithm.CheckpointError(
+        raise checkpoints.CheckpointError(
             f'{checkpoint}: saved run has {key}={getattr(saved, key)!r}, '
             f'the command asks for {value!r}; use another --out or drop '
             'the flag.')
@@ -688,13 +697,13 @@ def _run(config: algorithm.PPOConfig, out_dir: pathlib.Path,
     for key in ('agent', 'optimizer', 'ret_rms', 'rng', 'update',
                 'global_step', 'episodes', 'elapsed', 'log'):
       if key not in state:
-        raise algorithm.CheckpointError(f'{checkpoint}: not a training checkpoint '
-                                  f'(no {key!r}).')
+        raise checkpoints.CheckpointError(
+            f'{checkpoint}: not a training checkpoint (no {key!r}).')
   try:
     trainer = Trainer(config, state)
   except (RuntimeError, ValueError, KeyError, TypeError) as e:
-    raise algorithm.CheckpointError(f'{checkpoint}: does not fit this code '
-                              f'({type(e).__name__}: {e}).') from e
+    raise checkpoints.CheckpointError(f'{checkpoint}: does not fit this code '
+                                      f'({type(e).__name__}: {e}).') from e
   if state is not None:
     # Updates after the last checkpoint were lost with the process.
     _rewrite_csv(out_dir / LOG_CSV, trainer.log, trainer.log_fields)
@@ -729,6 +738,6 @@ def _run(config: algorithm.PPOConfig, out_dir: pathlib.Path,
              'model_sha256': search.model_sha256(config.episode_steps,
                                                  config.seed, None),
              'load_average_at_end': list(os.getloadavg())}
-  algorithm.export_policy(trainer.state_dict(), out_dir, summary)
+  checkpoints.export_policy(trainer.state_dict(), out_dir, summary)
   return trainer
 

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.agents import steering
-from snake_suite.agents.ppo import algorithm
+from snake_suite.agents.ppo import checkpoints
 from snake_suite.experiments import robustness, slithering
 from snake_suite.protocol import tables
 
@@ -55,7 +55,7 @@ def _available(spec: str) -> bool:
   """A `ppo:NAME` variant is optional (an install may lack its file)."""
   if not spec.startswith('ppo:') or spec == 'ppo:pretrained':
     return True
-  return spec[len('ppo:'):] in algorithm.shipped_variants()
+  return spec[len('ppo:'):] in checkpoints.shipped_variants()
 
 
 def tracking_table(steps: int = 1000, seed: int = 0) -> pd.DataFrame:
