@@ -7,7 +7,7 @@ computed under the lock (`requirements/lock.txt`). This study asks which of
 them a user who installs another release would still see.
 
 It re-runs, in the interpreter it is started from, the part of the shipped
-replicated run (`reporting.replicated`) that the headline results rest on
+replicated run (`experiments.replicated`) that the headline results rest on
 (README, "Results"):
 
 * the shipped PPO policy (the run's `shipped_policy`, `ppo:pretrained`) at
@@ -51,8 +51,8 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.agents import controllers, gait_engine, robust_envelope
+from snake_suite.experiments import replicated
 from snake_suite.protocol import evaluation, intervals, replicates, tables
-from snake_suite.reporting import replicated
 from snake_suite.utils import fileio, versions
 
 __all__ = ['PAPER_TARGETS', 'STUDY_SCALE', 'StudyResult', 'run_study',
@@ -155,7 +155,7 @@ def run_study(targets: Sequence[float] = PAPER_TARGETS,
   policy_rows = replicated.evaluate_policy(policy, name, targets, report,
                                            steps, skip, workers,
                                            progress=progress)
-  gaits = evaluation.read_table(tables.shipped(
+  gaits = tables.read_table(tables.shipped(
       f'replicated_envelope_{STUDY_SCALE}.csv'))
   envelope_rows = gait_engine.evaluate_replicates(
       gaits[list(robust_envelope.PARAMETERS)], report, steps=steps,
@@ -232,9 +232,9 @@ def write(result: StudyResult, out) -> pathlib.Path:
   that folder: comparison.csv, claims.csv, check.csv and summary.json."""
   folder = pathlib.Path(out) / release_label(result.environment)
   folder.mkdir(parents=True, exist_ok=True)
-  evaluation.write_table(result.comparison, folder / 'comparison.csv')
-  evaluation.write_table(result.claims, folder / 'claims.csv')
-  evaluation.write_table(result.check, folder / 'check.csv')
+  tables.write_table(result.comparison, folder / 'comparison.csv')
+  tables.write_table(result.claims, folder / 'claims.csv')
+  tables.write_table(result.check, folder / 'check.csv')
   statuses = result.check['status'].value_counts().to_dict()
   fileio.write_json(folder / SUMMARY, {
       'environment': result.environment, 'protocol': result.protocol,

@@ -29,8 +29,8 @@ from snake_suite.benchmarks import (
   version_study,
 )
 from snake_suite.cli import CommandError, arguments, train
+from snake_suite.experiments import replicated
 from snake_suite.protocol import evaluation, replicates
-from snake_suite.reporting import replicated
 from snake_suite.utils import fileio
 
 _DEFAULT_TARGET = 0.15  # m/s, the paper's savings example.
@@ -172,7 +172,7 @@ def _ppo(args: argparse.Namespace) -> int:
 
 def _record(args: argparse.Namespace) -> int:
   # Local: recording needs Rerun, which no other benchmark loads.
-  from snake_suite.reporting import recording
+  from snake_suite.visualisation import recording
   result = recording.benchmark(steps=args.steps, repeats=args.repeats,
                                target_velocity=args.target_velocity,
                                per_step_log=args.per_step_log)

@@ -2,7 +2,7 @@
 
 The envelope is re-chosen on replicate episodes (selection seeds) and
 reported on fresh ones, each policy runs K replicates at every target, and
-every claim is decided by its 95 % interval (`reporting.replicated`).
+every claim is decided by its 95 % interval (`experiments.replicated`).
 Resumable: rerun with the same --out.
 """
 
@@ -16,13 +16,13 @@ import pandas as pd
 
 from snake_suite.agents import controllers, robust_envelope
 from snake_suite.cli import CommandError, arguments
-from snake_suite.protocol import evaluation, replicates
-from snake_suite.reporting import (
+from snake_suite.experiments import (
   paper_claims,
   ppo_report,
   replicated,
   shipped_envelope,
 )
+from snake_suite.protocol import evaluation, replicates, tables
 from snake_suite.utils import fileio, versions
 
 
@@ -137,7 +137,7 @@ def _paper_claims(args: argparse.Namespace) -> int:
       inputs['policy'], inputs['envelope'],
       controllers.resolve(inputs['spec']).make())
   out = pathlib.Path(args.out)
-  evaluation.write_table(table, out / 'paper_claims.csv')
+  tables.write_table(table, out / 'paper_claims.csv')
   fileio.write_text(out / 'paper_claims.json', json.dumps(
       {'numbers': numbers, 'versions': versions.environment()}, indent=2,
       default=float) + '\n')

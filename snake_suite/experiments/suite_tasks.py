@@ -30,9 +30,9 @@ import numpy as np
 import pandas as pd
 
 from snake_suite.agents import steering
-from snake_suite.agents.ppo import policy
-from snake_suite.protocol import evaluation, tables
-from snake_suite.reporting import robustness, slithering
+from snake_suite.agents.ppo import checkpoints
+from snake_suite.experiments import robustness, slithering
+from snake_suite.protocol import tables
 
 __all__ = ['STAGES', 'REFERENCE', 'RTOL', 'TRACKING_CONTROLLERS',
     'tracking_table', 'robustness_table', 'wheelless_tables', 'run_stages',
@@ -55,7 +55,7 @@ def _available(spec: str) -> bool:
   """A `ppo:NAME` variant is optional (an install may lack its file)."""
   if not spec.startswith('ppo:') or spec == 'ppo:pretrained':
     return True
-  return spec[len('ppo:'):] in policy.shipped_variants()
+  return spec[len('ppo:'):] in checkpoints.shipped_variants()
 
 
 def tracking_table(steps: int = 1000, seed: int = 0) -> pd.DataFrame:
@@ -95,7 +95,7 @@ def run_stages(out: str | pathlib.Path, stages=STAGES,
     else:
       result.update(wheelless_tables(out))
   for name, table in result.items():
-    evaluation.write_table(table, out / f'{name}.csv')
+    tables.write_table(table, out / f'{name}.csv')
   return result
 
 

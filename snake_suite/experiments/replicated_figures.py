@@ -17,8 +17,9 @@ from typing import Mapping
 import pandas as pd
 from matplotlib.figure import Figure
 
+from snake_suite.experiments import replicated, shipped_envelope
 from snake_suite.protocol import evaluation, replicates, tables
-from snake_suite.reporting import figures, replicated, shipped_envelope
+from snake_suite.visualisation import figures
 
 __all__ = ['figure3_scales', 'shipped_figure3_scales', 'shipped_extras']
 
@@ -117,9 +118,9 @@ def shipped_figure3_scales(stem: str,
   files = {f'PPO {name} (shipped)':
            f'replicated_policy_{replicated._safe_name(name)}.csv',
            **dict(extra or {})}
-  policies = {n: evaluation.read_table(tables.shipped(f))
+  policies = {n: tables.read_table(tables.shipped(f))
               for n, f in files.items()}
-  envelopes = {scale: evaluation.read_table(
+  envelopes = {scale: tables.read_table(
       tables.shipped(f'replicated_envelope_{scale}.csv'))
       for scale in replicated.SCALES}
   return figures.save_figure(figure3_scales(policies, envelopes), stem)

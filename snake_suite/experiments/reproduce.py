@@ -51,17 +51,16 @@ from snake_suite.agents import (
   ppo,
   search,
 )
-from snake_suite.protocol import evaluation, tables, unavailable
-from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
-from snake_suite.reporting import (
+from snake_suite.experiments import (
   claims,
-  figures,
-  ppo_figures,
   ppo_report,
   replicated,
   replicated_figures,
 )
+from snake_suite.protocol import evaluation, tables, unavailable
+from snake_suite.protocol.envelope import envelope_power_at, lower_envelope
 from snake_suite.utils import fileio, locks
+from snake_suite.visualisation import figures, ppo_figures
 
 PAPER_SAVING = (0.35, 0.65)  # the paper's savings at 0.15 m/s.
 HEADLINE_VELOCITY = 0.15  # m/s
@@ -303,7 +302,7 @@ def record_both(artefacts: Artefacts, envelope: pd.DataFrame, budget: Budget,
   poses, so no evaluated episode is theirs.
   """
   # Local: recording needs Rerun, which only this stage of reproduce uses.
-  from snake_suite.reporting import recording, replay
+  from snake_suite.visualisation import recording, replay
   episodes = {}
   for v in RECORD_VELOCITIES:
     gait_row = envelope.loc[(envelope['velocity_mps'] - v).abs().idxmin()]
@@ -366,8 +365,8 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
           RECORD_VELOCITIES if record else ()))
   envelope, drift = fresh_envelope(artefacts.grid, artefacts.bayesopt,
                                    budget, seed)
-  evaluation.write_table(ppo_rows, out / 'ppo_results.csv')
-  evaluation.write_table(envelope, out / 'envelope_results.csv')
+  tables.write_table(ppo_rows, out / 'ppo_results.csv')
+  tables.write_table(envelope, out / 'envelope_results.csv')
   comparison = comparison_table(ppo_rows, envelope)
   outside = ("PPO's velocity lies outside the gait envelope's range "
              f"[{envelope['velocity_mps'].min():.4f}, "
@@ -376,7 +375,7 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   written, notes = unavailable.mark(comparison, {
       'gait_power_w': outside, 'saving_pct': outside,
       'gait_p_over_floor': outside})
-  evaluation.write_table(written, out / COMPARISON_CSV)
+  tables.write_table(written, out / COMPARISON_CSV)
   for line in notes:
     print(f'{COMPARISON_CSV}: {line}')
 

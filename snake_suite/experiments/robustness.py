@@ -37,9 +37,10 @@ import torch
 from matplotlib.figure import Figure
 
 from snake_suite.agents import controllers, gait
+from snake_suite.experiments import parallel
 from snake_suite.protocol import evaluation, tables, unavailable
-from snake_suite.reporting import figures, parallel, ppo_figures
 from snake_suite.utils import fileio, locks
+from snake_suite.visualisation import figures, ppo_figures
 
 __all__ = ['RESULTS_CSV', 'FIGURE_STEM', 'COLUMNS', 'NOMINAL', 'Settings',
     'FULL', 'QUICK', 'Variant', 'variants', 'best_gait_specs',
@@ -277,7 +278,7 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
     written, notes = unavailable.mark(table, {
         column: 'the simulation diverged on this robot, so the episode has '
                 'no figures' for column in _FIGURE_COLUMNS})
-    evaluation.write_table(written, out / RESULTS_CSV)
+    tables.write_table(written, out / RESULTS_CSV)
     figures.save_figure(figure(table), str(out / FIGURE_STEM))
   if diverged.any():
     which = ', '.join(dict.fromkeys(
