@@ -5,7 +5,8 @@
 
 Prints, per controller, target and reading, the means over the protocol's
 8 replicate episodes of: the reading's episode mean, its per-step sd, the
-fraction of steps within 0.02 m/s of v_t, and the mean r_v it would pay
+fraction of steps within 0.02 m/s of v_t, and the mean r_v it would pay,
+clipped (the suite's) and unclipped (the authors')
 (`snake_suite.protocol.per_step`). A policy whose r_v is high while its
 mean is far from v_t is collecting reward from a reading it makes jump.
 """
@@ -38,12 +39,13 @@ def main(argv=None):
     print(f'\n{spec} ({protocol.k} replicates, steps {args.skip}-'
           f'{args.steps}):')
     print('  v_t    reading        mean    (replicates)      step sd  '
-          'on target  r_v')
+          'on target  r_v   r_v unclipped')
     for r in table.itertuples():
       print(f'  {r.target_velocity_mps:.3f}  {r.reading:13s} '
             f'{r.mean_mps:7.4f} ({r.mean_min_mps:.4f}-{r.mean_max_mps:.4f})'
             f'  {r.step_sd_mps:6.3f}   {r.on_target_fraction:5.2f}    '
-            f'{r.mean_velocity_reward:.3f}')
+            f'{r.mean_velocity_reward:.3f}  '
+            f'{r.mean_velocity_reward_unclipped:.3f}')
   return tables
 
 

@@ -28,6 +28,17 @@ def test_means_are_the_protocols_figures_and_the_spread_is_per_step():
   assert (table['step_sd_mps'] > 0).all()
   assert table['on_target_fraction'].between(0, 1).all()
   assert table['mean_velocity_reward'].between(0, 1).all()
+  # Without the floor, far-off steps subtract: never more than clipped,
+  # equal where every step lies within a1 of v_t.
+  clipped = table['mean_velocity_reward']
+  unclipped = table['mean_velocity_reward_unclipped']
+  assert (unclipped <= clipped + 1e-15).all()
+  # The gait ignores v_t: asked for 0.5 m/s, every step reads more than a1
+  # below it, so clipped pays 0 and the authors' shape is negative.
+  far = per_step.per_step_readings(GAIT, [0.5], PROTOCOL, steps=30, skip=10)
+  com = far[far['reading'] == 'com_progress']
+  assert (com['mean_velocity_reward'] == 0).all()
+  assert (com['mean_velocity_reward_unclipped'] < 0).all()
   # The head swings within a gait cycle, the centre of mass hardly does.
   sd = table.groupby('reading')['step_sd_mps'].mean()
   assert sd['authors'] > sd['com_progress']

@@ -1,19 +1,22 @@
 """How steady a controller's velocity is from one control step to the next.
 
 The protocol's figures are episode means. The reward, though, is paid per
-step on that step's velocity reading, and r_v = max(0, 1 - |v_t - v| / a1)
-** (1 / a2) is clipped at zero. A reading that a controller can make jump
-from step to step is therefore open to gaming: steps read close to v_t earn
-nearly the whole r_v, steps that read far off cost nothing below zero, so a
-policy can collect reward while its mean progress stays far from v_t. The
-authors' reading (the head's approach to a point 2 m ahead, its end one
-substep stale) is such a reading: the head is the lightest part of the body
-and the policy moves it directly. The centre of mass's progress is not.
+step on that step's velocity reading, and the suite's r_v = max(0, 1 -
+|v_t - v| / a1) ** (1 / a2) is clipped at zero. A reading that a controller
+can make jump from step to step is therefore open to gaming: steps read
+close to v_t earn nearly the whole r_v, steps that read far off cost
+nothing below zero, so a policy can collect reward while its mean progress
+stays far from v_t. The authors' reading (the head's approach to a point
+2 m ahead, its end one substep stale) is such a reading: the head is the
+lightest part of the body and the policy moves it directly. The centre of
+mass's progress is not. The authors' own r_v has no floor
+(`velocity_reward_shape='authors'`), so far-off steps cost them reward; both
+shapes are reported.
 
 `per_step_readings` measures this on the protocol's replicate episodes:
 per episode the mean of each reading, its per-step standard deviation, the
 fraction of steps whose reading lies within `band` of v_t, and the mean
-r_v the reading would pay. `docs/comparison.md` ("A PPO trained on the
+r_v the reading would pay, clipped and unclipped. `docs/comparison.md` ("A PPO trained on the
 paper's scale") reports it for the policies trained on either reading.
 """
 
@@ -68,8 +71,8 @@ def per_step_readings(policy: Callable[[dm_env.TimeStep], np.ndarray],
 
   Returns:
     One row per target, replicate and reading: its mean, per-step sd,
-    fraction of steps within `band` of v_t, and mean r_v, over the steps
-    after `skip`. The means equal the protocol's `EvalResult` figures.
+    fraction of steps within `band` of v_t, and mean r_v (clipped, and
+    unclipped as the authors' code pays it), over the steps after `skip`. The means equal the protocol's `EvalResult` figures.
   """
   targets = [float(t) for t in targets]
   _check(targets, band)
@@ -88,7 +91,10 @@ def per_step_readings(policy: Callable[[dm_env.TimeStep], np.ndarray],
             'step_sd_mps': float(v.std()),
             'on_target_fraction': float(np.mean(np.abs(v - target) <= band)),
             'mean_velocity_reward': float(np.mean(
-                [snake.velocity_reward(target, x) for x in v]))})
+                [snake.velocity_reward(target, x) for x in v])),
+            'mean_velocity_reward_unclipped': float(np.mean(
+                [snake.velocity_reward(target, x, clipped=False)
+                 for x in v]))})
   return pd.DataFrame(rows)
 
 
@@ -97,7 +103,8 @@ def summarise(table: pd.DataFrame) -> pd.DataFrame:
   the replicates' means (min, max)."""
   grouped = table.groupby(['target_velocity_mps', 'reading'], sort=True)
   out = grouped[['mean_mps', 'step_sd_mps', 'on_target_fraction',
-                 'mean_velocity_reward']].mean()
+                 'mean_velocity_reward',
+                 'mean_velocity_reward_unclipped']].mean()
   out['mean_min_mps'] = grouped['mean_mps'].min()
   out['mean_max_mps'] = grouped['mean_mps'].max()
   out['replicates'] = grouped.size()
