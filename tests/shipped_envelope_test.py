@@ -106,5 +106,11 @@ def test_ship_and_read_back(tmp_path, monkeypatch):
       package / name if (package / name).exists() else real(name)))
   assert shipped_envelope.shipped('probe')['policies'] == {'vertex': spec}
   assert shipped_envelope.shipped('absent') is None
+  # What reproduce reports for a shipped run: its claims per policy, with
+  # the scale it was trained on, and nothing for a run not shipped.
+  text = shipped_envelope.format_shipped('probe')
+  assert '`vertex`' in text and 'true scale' in text
+  assert text.count('| PPO saves 35-65 %') == len(replicated.SCALES)
+  assert shipped_envelope.format_shipped('absent') is None
   with pytest.raises(ValueError, match='label must be'):
     shipped_envelope.ship(run_dir, package, '../x')

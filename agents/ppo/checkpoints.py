@@ -227,8 +227,9 @@ def load_pretrained() -> PPOPolicy:
 VARIANTS_FILE = 'ppo_variants.json'  # the shipped policies, by name.
 
 
-def shipped_variants() -> dict[str, dict[str, str]]:
-  """The shipped PPO policies: name -> policy file, training, results."""
+def shipped_variants() -> dict[str, dict[str, Any]]:
+  """The shipped PPO policies: name -> policy file, training, results and,
+  for a policy trained with task options, its `task_kwargs`."""
   try:
     return tables.read_shipped_json(VARIANTS_FILE)
   except FileNotFoundError:

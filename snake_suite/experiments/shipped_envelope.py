@@ -28,7 +28,8 @@ from snake_suite.experiments import ppo_report, replicated
 from snake_suite.protocol import replicates, tables
 from snake_suite.utils import fileio, locks, versions
 
-__all__ = ['envelope_rows', 'protocol', 'run']
+__all__ = ['envelope_rows', 'format_shipped', 'protocol', 'run', 'ship',
+           'shipped']
 
 SUMMARY = 'summary.json'
 
@@ -177,3 +178,21 @@ def shipped(label: str) -> dict | None:
         tables.shipped(f'replicated_{label}_summary.json').read_text())
   except FileNotFoundError:
     return None
+
+
+def format_shipped(label: str) -> str | None:
+  """The claims of the run shipped as `label`, per policy, as Markdown
+  (None if not shipped): what `reproduce` reports for a shipped variant
+  without simulating it again."""
+  summary = shipped(label)
+  if summary is None:
+    return None
+  table = tables.read_table(tables.shipped(f'replicated_{label}_claims.csv'))
+  lines = [f"Policies {', '.join(f'`{n}` ({s})' for n, s in summary['policies'].items())}, "
+           f"trained to track v_t on the {summary['tracked_scale']} scale; "
+           f"{summary['replicates']['k']} replicates per target, against the "
+           'shipped envelope (from the shipped files, not re-simulated).']
+  for name in summary['policies']:
+    lines += ['', f'`{name}`:', '', replicated.format_claims(
+        table[table['policy'] == name])]
+  return '\n'.join(lines)
