@@ -16,8 +16,9 @@ shapes are reported.
 `per_step_readings` measures this on the protocol's replicate episodes:
 per episode the mean of each reading, its per-step standard deviation, the
 fraction of steps whose reading lies within `band` of v_t, and the mean
-r_v the reading would pay, clipped and unclipped. `docs/comparison.md` ("A PPO trained on the
-paper's scale") reports it for the policies trained on either reading.
+r_v the reading would pay, clipped and unclipped. `docs/comparison.md`
+("A PPO trained on the paper's scale") reports it for the policies trained
+on either reading.
 """
 
 from __future__ import annotations
@@ -72,7 +73,8 @@ def per_step_readings(policy: Callable[[dm_env.TimeStep], np.ndarray],
   Returns:
     One row per target, replicate and reading: its mean, per-step sd,
     fraction of steps within `band` of v_t, and mean r_v (clipped, and
-    unclipped as the authors' code pays it), over the steps after `skip`. The means equal the protocol's `EvalResult` figures.
+    unclipped as the authors' code pays it), over the steps after
+    `skip`. The means equal the protocol's `EvalResult` figures.
   """
   targets = [float(t) for t in targets]
   _check(targets, band)
