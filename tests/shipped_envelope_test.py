@@ -114,3 +114,15 @@ def test_ship_and_read_back(tmp_path, monkeypatch):
   assert shipped_envelope.format_shipped('absent') is None
   with pytest.raises(ValueError, match='label must be'):
     shipped_envelope.ship(run_dir, package, '../x')
+
+
+def test_every_run_reproduce_reports_is_shipped():
+  """`reproduce` reports the SHIPPED_RUNS from the package's files; each
+  must be there, with a claims table per policy it names."""
+  for label in shipped_envelope.SHIPPED_RUNS:
+    summary = shipped_envelope.shipped(label)
+    assert summary is not None, label
+    text = shipped_envelope.format_shipped(label)
+    for name in summary['policies']:
+      assert f'`{name}`:' in text
+    assert f"on the {summary['tracked_scale']} scale" in text

@@ -16,7 +16,6 @@ from snake_suite.benchmarks import env_speed
 from snake_suite.cli import CommandError
 from snake_suite.experiments import (
   replicated,
-  replicated_figures,
   reproduce,
   shipped_envelope,
   suite_tasks,
@@ -115,7 +114,7 @@ def _check_replicates(out: pathlib.Path, progress: bool) -> None:
     lines.append(f"differs: {row['figure']} at {row['target_velocity_mps']:g}"
                  f" m/s ({row['scale']} scale): shipped {row['shipped']!r}, "
                  f"fresh {row['fresh']!r}")
-  for label in replicated_figures.EXTRA_RUNS:
+  for label in shipped_envelope.SHIPPED_RUNS:
     extra = shipped_envelope.format_shipped(label)
     if extra:
       lines += ['', f'## Shipped variant run {label!r} (95 % CIs)', '', extra]

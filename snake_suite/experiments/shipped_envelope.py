@@ -28,8 +28,8 @@ from snake_suite.experiments import ppo_report, replicated
 from snake_suite.protocol import replicates, tables
 from snake_suite.utils import fileio, locks, versions
 
-__all__ = ['envelope_rows', 'format_shipped', 'protocol', 'run', 'ship',
-           'shipped']
+__all__ = ['SHIPPED_RUNS', 'envelope_rows', 'format_shipped', 'protocol',
+           'run', 'ship', 'shipped']
 
 SUMMARY = 'summary.json'
 
@@ -138,6 +138,10 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
 # --- Shipping a run's results into the package ------------------------------
 
 _TABLES = ('comparison.csv', 'claims.csv', 'seeds.csv')
+# The runs the package ships under `ship`'s labels, which `reproduce`
+# reports: the policies trained on the authors' reading, and the ten-target
+# variant.
+SHIPPED_RUNS = ('authors', 'ten_targets')
 
 
 def _check_label(label: str) -> None:
