@@ -87,6 +87,35 @@ def test_cli_tracked_scale_needs_against_shipped(tmp_path, capsys):
   assert '--against-shipped' in capsys.readouterr().err
 
 
+def test_the_tracked_scale_is_the_one_a_policy_was_trained_in():
+  from snake_suite.agents import controllers
+  make = lambda spec: controllers.resolve(spec).make()
+  true, paper = make('ppo:pretrained'), make('ppo:authors_seed1')
+  gait = make(_slow_envelope_gait())
+  assert shipped_envelope.trained_scale(true) == 'true'
+  assert shipped_envelope.trained_scale(paper) == 'paper'
+  assert shipped_envelope.trained_scale(gait) is None
+  resolve = shipped_envelope.resolve_tracked_scale
+  assert resolve({'a': paper, 'g': gait}, None) == 'paper'
+  assert resolve({'g': gait}, None) == 'true'
+  assert resolve({'g': gait}, 'paper') == 'paper'
+  with pytest.raises(ValueError, match="a was trained to track v_t on the "
+                                       "paper scale, not 'true'"):
+    resolve({'a': paper}, 'true')
+  with pytest.raises(ValueError, match='trained in different scales'):
+    resolve({'a': paper, 'b': true}, None)
+
+
+def test_cli_refuses_a_tracked_scale_the_policy_was_not_trained_in(
+    tmp_path, capsys):
+  code = cli.main(['replicates', '--out', str(tmp_path / 'r'),
+                   '--against-shipped', '--policy', 'a=ppo:authors_seed1',
+                   '--tracked-scale', 'true'])
+  assert code != 0
+  assert 'trained to track v_t on the paper scale' in capsys.readouterr().err
+  assert not (tmp_path / 'r').exists()
+
+
 def test_envelope_rows_are_the_shipped_seeds():
   rows = shipped_envelope.envelope_rows('paper')
   k = shipped_envelope.protocol()['replicates'].k

@@ -84,10 +84,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "the shipped run's replicates, each decided by "
                            'its interval')
   parser.add_argument('--tracked-scale', choices=('true', 'paper'),
-                      default='true',
+                      default=None,
                       help="with --against-shipped: the scale the policies "
                            "were trained to track v_t in ('paper' for "
-                           "reward_velocity='authors'; default %(default)s)")
+                           "reward_velocity='authors'; default: read from "
+                           "the PPO policies' training configs, else 'true'; "
+                           'one that contradicts them is refused)')
   parser.add_argument('--quiet', action='store_true', help='no progress bars')
 
 
@@ -150,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     return _paper_claims(args)
   if args.against_shipped:
     return _against_shipped(args)
-  if args.tracked_scale != 'true':
+  if args.tracked_scale is not None:
     raise CommandError('--tracked-scale applies with --against-shipped '
                        '(the full run states its claims for true velocity).')
   if args.joint_noise < 0:

@@ -29,7 +29,7 @@ from snake_suite.protocol import replicates, tables
 from snake_suite.utils import fileio, locks, versions
 
 __all__ = ['SHIPPED_RUNS', 'envelope_rows', 'format_shipped', 'protocol',
-           'run', 'ship', 'shipped']
+           'resolve_tracked_scale', 'run', 'ship', 'shipped', 'trained_scale']
 
 SUMMARY = 'summary.json'
 
@@ -57,7 +57,52 @@ def envelope_rows(scale: str) -> pd.DataFrame:
       tables.shipped(f'replicated_envelope_rows_{scale}.csv.gz'))
 
 
-def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
+# The scale a policy tracks v_t in, by the reading its training reward used
+# (`VelocityConfig.reward_velocity`); head progress is on neither scale.
+_READING_SCALES = {'com_progress': 'true', 'authors': 'paper'}
+
+
+def trained_scale(policy) -> str | None:
+  """The scale `policy` was trained to track v_t in ('true' or 'paper'),
+  from the task options of its training config; None where it has no such
+  config (a gait, a user's policy) or trained on another reading."""
+  config = getattr(policy, 'config', None)
+  if config is None:
+    return None
+  kwargs = (config.get('task_kwargs') if isinstance(config, Mapping)
+            else getattr(config, 'task_kwargs', None)) or {}
+  return _READING_SCALES.get(kwargs.get('reward_velocity', 'com_progress'))
+
+
+def resolve_tracked_scale(policies: Mapping[str, object],
+                          tracked_scale: str | None) -> str:
+  """The scale the tracking claim is decided in: `tracked_scale` if given,
+  else the one the policies were trained in ('true' where none says).
+
+  Raises:
+    ValueError: An unknown scale; policies trained in different scales; or
+      `tracked_scale` contradicting a policy's training, which would decide
+      its tracking claim on a reading it never tracked.
+  """
+  if tracked_scale is not None and tracked_scale not in replicated.SCALES:
+    raise ValueError(f'tracked_scale must be one of '
+                     f'{sorted(replicated.SCALES)}, got {tracked_scale!r}.')
+  trained = {name: trained_scale(policy) for name, policy in policies.items()}
+  known = {scale for scale in trained.values() if scale is not None}
+  if len(known) > 1:
+    raise ValueError('the policies were trained in different scales '
+                     f'({trained}); compare them in separate runs.')
+  if tracked_scale is None:
+    return known.pop() if known else 'true'
+  for name, scale in trained.items():
+    if scale is not None and scale != tracked_scale:
+      raise ValueError(f'{name} was trained to track v_t on the {scale} '
+                       f'scale, not {tracked_scale!r}: drop tracked_scale '
+                       'or name its own.')
+  return tracked_scale
+
+
+def run(out, policies: Mapping[str, str], tracked_scale: str | None = None,
         targets: Sequence[float] | None = None,
         workers: int = ppo_report.DEFAULT_WORKERS,
         progress: bool = True) -> dict:
@@ -73,6 +118,8 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
     tracked_scale: The scale the policies were trained to track v_t in
       ('true': the suite's task; 'paper': trained with
       `reward_velocity='authors'`); the tracking claim is decided there.
+      None: read from the PPO policies' training configs
+      (`resolve_tracked_scale`).
     targets: Target velocities (default: the shipped run's 46).
     workers: Evaluation processes.
 
@@ -82,9 +129,12 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
   """
   if not policies:
     raise ValueError('policies must name at least one controller.')
-  if tracked_scale not in replicated.SCALES:
+  if tracked_scale is not None and tracked_scale not in replicated.SCALES:
     raise ValueError(f'tracked_scale must be one of '
                      f'{sorted(replicated.SCALES)}, got {tracked_scale!r}.')
+  made = {name: controllers.resolve(spec).make()
+          for name, spec in policies.items()}
+  tracked_scale = resolve_tracked_scale(made, tracked_scale)
   shipped = protocol()
   targets = shipped['targets'] if targets is None else [
       float(t) for t in targets]
@@ -93,15 +143,14 @@ def run(out, policies: Mapping[str, str], tracked_scale: str = 'true',
   folder = out / replicated.POLICY_FOLDER
   comparisons: dict[str, dict[str, pd.DataFrame]] = {}
   with locks.folder_lock(folder):
-    for name, spec in policies.items():
+    for name in policies:
       path = folder / f'{replicated._safe_name(name)}.csv'
       if path.exists():
         rows = tables.read_table(path, tables.RESULTS_REQUIRED,
                                  kind='policy replicate table')
       else:
-        policy = controllers.resolve(spec).make()
         rows = replicated.evaluate_policy(
-            policy, name, targets, shipped['replicates'], shipped['steps'],
+            made[name], name, targets, shipped['replicates'], shipped['steps'],
             shipped['skip'], workers, progress=progress)
         tables.write_table(rows, path)
       comparisons[name] = {
