@@ -114,6 +114,12 @@ def test_cli_refuses_a_tracked_scale_the_policy_was_not_trained_in(
   assert code != 0
   assert 'trained to track v_t on the paper scale' in capsys.readouterr().err
   assert not (tmp_path / 'r').exists()
+  # The full run decides tracking on true velocity, so it refuses it too.
+  code = cli.main(['replicates', '--out', str(tmp_path / 'r'),
+                   '--policy', 'a=ppo:authors_seed1'])
+  assert code != 0
+  assert 'trained to track v_t on the paper scale' in capsys.readouterr().err
+  assert not (tmp_path / 'r').exists()
 
 
 def test_envelope_rows_are_the_shipped_seeds():

@@ -161,6 +161,11 @@ def run(args: argparse.Namespace) -> int:
   policies = dict(args.policy or [('ppo:pretrained', 'ppo:pretrained')])
   if len(policies) != len(args.policy or [None]):
     raise CommandError('--policy names must be distinct.')
+  # The full run states its claims for true velocity: a policy trained on
+  # the authors' reading belongs in --against-shipped --tracked-scale paper.
+  shipped_envelope.resolve_tracked_scale(
+      {name: controllers.resolve(spec).make()
+       for name, spec in policies.items()}, 'true')
   report = replicates.Replicates(k=args.replicates,
                                  joint_noise_rad=args.joint_noise)
   selection = replicates.Replicates(

@@ -129,9 +129,6 @@ def run(out, policies: Mapping[str, str], tracked_scale: str | None = None,
   """
   if not policies:
     raise ValueError('policies must name at least one controller.')
-  if tracked_scale is not None and tracked_scale not in replicated.SCALES:
-    raise ValueError(f'tracked_scale must be one of '
-                     f'{sorted(replicated.SCALES)}, got {tracked_scale!r}.')
   made = {name: controllers.resolve(spec).make()
           for name, spec in policies.items()}
   tracked_scale = resolve_tracked_scale(made, tracked_scale)
@@ -241,7 +238,9 @@ def format_shipped(label: str) -> str | None:
   if summary is None:
     return None
   table = tables.read_table(tables.shipped(f'replicated_{label}_claims.csv'))
-  lines = [f"Policies {', '.join(f'`{n}` ({s})' for n, s in summary['policies'].items())}, "
+  names = ', '.join(f'`{name}` ({spec})'
+                    for name, spec in summary['policies'].items())
+  lines = [f"Policies {names}, "
            f"trained to track v_t on the {summary['tracked_scale']} scale; "
            f"{summary['replicates']['k']} replicates per target, against the "
            'shipped envelope (from the shipped files, not re-simulated).']
