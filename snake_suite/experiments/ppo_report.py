@@ -61,11 +61,12 @@ def baseline_tables(grid: str | None = None, bayesopt: str | None = None
   return tuple(found)
 
 
-def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
-                  name: str, task: suite.TaskSpec, keep: bool
-                  ) -> tuple[dict, evaluation.Trajectory | None]:
-  """One target's row (and its trajectory if `keep`); a module-level
-  function so that workers can run it."""
+def episode_row(policy, target: float, steps: int, skip: int, seed: int,
+                name: str, task: suite.TaskSpec, keep: bool
+                ) -> tuple[dict, evaluation.Trajectory | None]:
+  """One episode's result row (and its trajectory if `keep`), as every
+  PPO table writes it; a module-level function so that forked workers can
+  run it, and the replicated evaluation runs the same one per seed."""
   torch.set_num_threads(1)  # the same arithmetic in every process.
   result = evaluation.evaluate(policy, target_velocity=float(target),
                                steps=steps, skip=skip, seed=seed,
@@ -104,7 +105,7 @@ def evaluate_policy(policy, name: str,
   keep = {float(t) for t in trajectories}
   jobs = [(policy, float(t), steps, skip, seed, name, task, float(t) in keep)
           for t in targets]
-  rows, kept = zip(*parallel.run_jobs(_evaluate_one, jobs, workers,
+  rows, kept = zip(*parallel.run_jobs(episode_row, jobs, workers,
                                       'evaluation', 'target', progress))
   table = tables.results_table(rows)
   table['velocity_error_mps'] = (table['velocity_mps']

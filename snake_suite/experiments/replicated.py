@@ -56,8 +56,8 @@ SCALES = {'true': 'com_progress', 'paper': 'authors'}
 
 def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
                   replicate: int, name: str, task: suite.TaskSpec) -> dict:
-  row, _ = ppo_report._evaluate_one(policy, target, steps, skip, seed, name,
-                                    task, False)
+  row, _ = ppo_report.episode_row(policy, target, steps, skip, seed, name,
+                                  task, False)
   row['replicate'] = replicate
   return row
 
