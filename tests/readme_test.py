@@ -16,7 +16,8 @@ README = ROOT / 'README.md'
 PRETRAINED = ROOT / 'snake_suite' / 'pretrained'
 # The main job, byte for byte: set up under the lock and reproduce.
 MAIN_JOB = ('python3.11 -m venv .venv && .venv/bin/pip install -q -c '
-            'requirements/lock.txt . && .venv/bin/snake-suite reproduce')
+            'requirements/lock.txt -c requirements/cpu.txt . && '
+            '.venv/bin/snake-suite reproduce')
 
 
 def _section(heading: str) -> str:
