@@ -161,15 +161,6 @@ def run(args: argparse.Namespace) -> int:
   policies = dict(args.policy or [('ppo:pretrained', 'ppo:pretrained')])
   if len(policies) != len(args.policy or [None]):
     raise CommandError('--policy names must be distinct.')
-  # The full run states its claims for true velocity: a policy trained on
-  # the authors' reading belongs in --against-shipped.
-  for name, spec in policies.items():
-    scale = shipped_envelope.trained_scale(controllers.resolve(spec).make())
-    if scale not in (None, 'true'):
-      raise CommandError(
-          f'{name} was trained to track v_t on the {scale} scale; the full '
-          'run states its claims for true velocity: compare it with '
-          '--against-shipped instead.')
   report = replicates.Replicates(k=args.replicates,
                                  joint_noise_rad=args.joint_noise)
   selection = replicates.Replicates(

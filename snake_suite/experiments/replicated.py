@@ -54,6 +54,20 @@ TRACKING_TOLERANCE = 0.01  # m/s
 SCALES = {'true': 'com_progress', 'paper': 'authors'}
 
 
+def trained_scale(policy) -> str | None:
+  """The scale `policy` was trained to track v_t in ('true' or 'paper'):
+  the scale of the reading its training reward used
+  (`VelocityConfig.reward_velocity`); None where it has no training config
+  (a gait, a user's policy) or its reading is on neither scale."""
+  config = getattr(policy, 'config', None)
+  if config is None:
+    return None
+  kwargs = (config.get('task_kwargs') if isinstance(config, Mapping)
+            else getattr(config, 'task_kwargs', None)) or {}
+  by_reading = {reading: scale for scale, reading in SCALES.items()}
+  return by_reading.get(kwargs.get('reward_velocity', SCALES['true']))
+
+
 def _evaluate_one(policy, target: float, steps: int, skip: int, seed: int,
                   replicate: int, name: str, task: suite.TaskSpec) -> dict:
   row, _ = ppo_report.episode_row(policy, target, steps, skip, seed, name,
@@ -405,6 +419,18 @@ def run_experiment(out, policies: Mapping[str, str],
   """
   if not policies:
     raise ValueError('policies must name at least one controller.')
+  variants = dict(variants or {})
+  made = {name: controllers.resolve(spec).make()
+          for name, spec in {**policies, **variants}.items()}
+  # The claims are stated for true velocity: a policy trained on the
+  # authors' reading belongs in `shipped_envelope.run(tracked_scale='paper')`.
+  for name, policy in made.items():
+    scale = trained_scale(policy)
+    if scale not in (None, 'true'):
+      raise ValueError(
+          f'{name} was trained to track v_t on the {scale} scale; this run '
+          'states its claims for true velocity: compare it against the '
+          'shipped envelope (replicates --against-shipped) instead.')
   out = pathlib.Path(out)
   if table is None:
     table = pd.concat([tables.load_baseline_table('grid'),
@@ -421,18 +447,16 @@ def run_experiment(out, policies: Mapping[str, str],
           out_dir=out / ENVELOPE_FOLDER, progress=progress)
   comparisons: dict[str, dict[str, pd.DataFrame]] = {}
   rows_of: dict[str, pd.DataFrame] = {}
-  variants = dict(variants or {})
   if set(variants) & set(policies):
     raise ValueError(f'names {sorted(set(variants) & set(policies))} are '
                      'both a policy and a variant.')
   with locks.folder_lock(out / POLICY_FOLDER):
-    for name, spec in {**policies, **variants}.items():
+    for name, policy in made.items():
       path = out / POLICY_FOLDER / f'{_safe_name(name)}.csv'
       if path.exists():
         rows = tables.read_table(path, tables.RESULTS_REQUIRED,
                                  kind='policy replicate table')
       else:
-        policy = controllers.resolve(spec).make()
         with _timed(out, f'policy {name}'):
           rows = evaluate_policy(policy, name, targets, report, steps, skip,
                                  workers, progress=progress)

@@ -57,21 +57,8 @@ def envelope_rows(scale: str) -> pd.DataFrame:
       tables.shipped(f'replicated_envelope_rows_{scale}.csv.gz'))
 
 
-# The scale a policy tracks v_t in, by the reading its training reward used
-# (`VelocityConfig.reward_velocity`); head progress is on neither scale.
-_READING_SCALES = {'com_progress': 'true', 'authors': 'paper'}
-
-
-def trained_scale(policy) -> str | None:
-  """The scale `policy` was trained to track v_t in ('true' or 'paper'),
-  from the task options of its training config; None where it has no such
-  config (a gait, a user's policy) or trained on another reading."""
-  config = getattr(policy, 'config', None)
-  if config is None:
-    return None
-  kwargs = (config.get('task_kwargs') if isinstance(config, Mapping)
-            else getattr(config, 'task_kwargs', None)) or {}
-  return _READING_SCALES.get(kwargs.get('reward_velocity', 'com_progress'))
+# The scale a policy was trained in (defined beside the scales it maps to).
+trained_scale = replicated.trained_scale
 
 
 def resolve_tracked_scale(policies: Mapping[str, object],
@@ -87,7 +74,8 @@ def resolve_tracked_scale(policies: Mapping[str, object],
   if tracked_scale is not None and tracked_scale not in replicated.SCALES:
     raise ValueError(f'tracked_scale must be one of '
                      f'{sorted(replicated.SCALES)}, got {tracked_scale!r}.')
-  trained = {name: trained_scale(policy) for name, policy in policies.items()}
+  trained = {name: replicated.trained_scale(policy)
+             for name, policy in policies.items()}
   known = {scale for scale in trained.values() if scale is not None}
   if len(known) > 1:
     raise ValueError('the policies were trained in different scales '
