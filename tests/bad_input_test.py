@@ -76,7 +76,14 @@ def files(tmp_path_factory):
   put('nostudy.csv', bo.drop(columns='study'))
   # The shipped BO table cut to a third, mid-row (item 2 of issue 22).
   bo_bytes = _bytes(tables.TABLES['bayesopt'])
-  put('cut.csv', bo_bytes[:len(bo_bytes) // 3])
+  cut = bo_bytes[:len(bo_bytes) // 3]
+  put('cut.csv', cut)
+  # What the message must name: the cut row (the header is line 0), its
+  # fields and the header's, counted from the bytes themselves.
+  lines = cut.decode().split('\n')
+  f['cut_row'] = f'row {len(lines) - 1}'
+  f['cut_fields'] = f'{lines[-1].count(",") + 1} of'
+  f['header_fields'] = f'{lines[0].count(",") + 1} fields'
   put('negative.csv', grid.assign(power_w=-grid['power_w']))
   put('bo_text.csv', bo.assign(velocity_mps=['fast'] * len(bo)))
   put('afile', 'not a folder')
@@ -252,11 +259,11 @@ CLI_CASES = [
     # Issue 22, "Nothing silent, second pass" (the item in each id).
     pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--grid',
                       '{cut_csv}', '--out', '{out}'),
-                     ('{cut_csv}', 'row 438', 'cut short'), before_work=True),
+                     ('{cut_csv}', '{cut_row}', 'cut short'), before_work=True),
                  id='i2-evaluate-grid-cut-mid-row'),
     pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--bayesopt',
                       '{cut_csv}', '--out', '{out}'),
-                     ('{cut_csv}', 'row 438', 'cut short'), before_work=True),
+                     ('{cut_csv}', '{cut_row}', 'cut short'), before_work=True),
                  id='i2-evaluate-bo-cut-mid-row'),
     pytest.param(Cli(('evaluate', GAIT, '--targets', '0.1', '--grid',
                       '{negative_csv}', '--out', '{out}'),
@@ -428,7 +435,7 @@ API_CASES = [
     # Issue 22 (the item in each id).
     pytest.param(Api(lambda f: tables.read_table(
         f['cut_csv'], tables.REQUIRED['bayesopt']), ValueError,
-        ('{cut_csv}', 'row 438', '29 of', '32 fields')),
+        ('{cut_csv}', '{cut_row}', '{cut_fields}', '{header_fields}')),
         id='i2-read-cut-mid-row'),
     pytest.param(Api(lambda f: tables.check_results_table(
         _gait_table(power_j3_w=-1.0), 'mine.csv'), ValueError,

@@ -2,10 +2,16 @@
 
 import ast
 import importlib.metadata
+import os
 import pathlib
 import re
+import subprocess
+import sys
 
 import pytest
+from numpy._core import _multiarray_umath as umath
+
+from snake_suite.utils import versions
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LOCK = ROOT / 'requirements' / 'lock.txt'
@@ -70,3 +76,24 @@ def test_citation_file_names_the_software_and_the_paper():
   assert f"version='{citation['version']}'" in setup
   paper = citation['references'][0]
   assert paper['year'] == 2019 and 'Slithering Gait' in paper['title']
+
+
+def _simd_level(env: dict[str, str]) -> str:
+  return subprocess.run(
+      [sys.executable, '-c', 'from snake_suite.utils import versions; '
+       'print(versions.simd_level())'], env={**os.environ, **env},
+      capture_output=True, text=True, check=True).stdout.strip()
+
+
+def test_the_recorded_simd_level_is_numpys_active_one():
+  """numpy's kernels decide the last bits (utils/versions.py), so the level
+  recorded is the one numpy runs, not the CPU's: with its AVX-512 kernels
+  disabled an AVX-512 machine records 'avx2', like an AVX2 machine, and
+  its artefacts are compared bit for bit with theirs."""
+  native = _simd_level({})
+  if umath.__cpu_features__.get('X86_V4'):
+    assert native == 'avx512f'
+  elif umath.__cpu_features__.get('X86_V3'):
+    assert native == 'avx2'
+  if umath.__cpu_features__.get('X86_V3'):
+    assert _simd_level(versions.AVX2_KERNELS) == 'avx2'

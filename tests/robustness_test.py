@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from snake_suite import cli, suite
+from snake_suite.agents import controllers
 from snake_suite.agents.gait import REFERENCE_GAIT, GaitEquation
 from snake_suite.experiments import robustness
 from snake_suite.tasks import snake
@@ -305,14 +306,21 @@ def test_robustness_command_writes_every_row(tmp_path, capsys):
   quick = robustness.QUICK
   per_controller = 1 + len(quick.frictions) + len(quick.mass_scales) + len(
       quick.locked_joints)
-  assert len(table) == 2 * len(quick.targets) * per_controller
+  k = quick.replicates.k
+  assert len(table) == 2 * len(quick.targets) * per_controller * k
+  assert sorted(set(table['seed'])) == list(quick.replicates.seeds)
+  summary = pd.read_csv(out / robustness.SUMMARY_CSV)
+  assert len(summary) == 2 * len(quick.targets) * per_controller
+  assert (summary['replicates'] == k).all()
+  assert (summary['velocity_mps_ci_low'] <= summary['velocity_mps']).all()
+  assert (summary['velocity_mps'] <= summary['velocity_mps_ci_high']).all()
   assert set(table['controller']) == {'ppo', 'gait'}
   assert set(table['variant']) == {'nominal', 'floor_friction', 'mass_scale',
                                    'locked_joint'}
   for column in ('velocity_mps', 'tracking_error_mps', 'power_w'):
     assert np.isfinite(table[column]).all(), column
   assert not table['diverged'].any()
-  for controller, rows in table.groupby('controller'):
+  for controller, rows in table[table['seed'] == 0].groupby('controller'):
     friction = rows[rows['variant'] == 'floor_friction'].set_index('value')
     nominal = rows[rows['variant'] == 'nominal'].iloc[0]
     # Friction changes the result; its nominal value reproduces nominal.
@@ -386,3 +394,19 @@ BAD = [
 def test_bad_options_are_named(options, match):
   with pytest.raises(ValueError, match=match):
     _load(**options)
+
+
+def test_gait_specs_carry_every_digit_of_the_gait_table():
+  """A BO set's parameters survive into the spec: six significant digits
+  would run a neighbouring gait, not the envelope's."""
+  table = pd.DataFrame({
+      'omega': [0.11628194865687545, 0.75], 'y': [0.5, 0.1],
+      'amplitude_deg': [40.0, 50.0], 'lambda_deg': [127.52623637799296, 120.0],
+      'velocity_mps': [0.1, 0.2], 'power_w': [1.0, 2.0],
+      'diverged': [0, 0]})
+  specs = robustness.best_gait_specs(table, (0.1, 0.2))
+  assert specs[0.2] == 'gait:0.75,0.1,50,120'
+  assert specs[0.1] == 'gait:0.11628194865687545,0.5,40,127.52623637799296'
+  params = controllers.resolve(specs[0.1]).make().params
+  assert params['omega'] == 0.11628194865687545
+  assert params['lambda_deg'] == 127.52623637799296

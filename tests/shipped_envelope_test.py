@@ -35,7 +35,9 @@ def test_an_envelope_gait_is_its_own_envelope(tmp_path):
   true = table[table['scale'] == 'true'].iloc[0]
   assert true['replicates'] == shipped_envelope.protocol()['replicates'].k
   same, _ = versions.compare(summary['envelope_versions'])
-  tolerance = 0.0 if same == versions.SAME else 1e-3 * true['power']
+  # Under the same versions, exact but for the interpolation's rounding at
+  # the vertex (a few ulp); elsewhere within a replicate's spread.
+  tolerance = (1e-12 if same == versions.SAME else 1e-3) * true['power']
   assert abs(true['difference']) <= tolerance
   assert abs(true['difference_ci_low']) <= tolerance
   assert abs(true['difference_ci_high']) <= tolerance

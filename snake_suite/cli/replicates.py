@@ -22,7 +22,7 @@ from snake_suite.experiments import (
   replicated,
   shipped_envelope,
 )
-from snake_suite.protocol import evaluation, replicates, tables
+from snake_suite.protocol import envelope, evaluation, replicates, tables
 from snake_suite.utils import fileio, versions
 
 
@@ -58,12 +58,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            '(default %(default)s)')
   parser.add_argument('--selection-replicates', type=arguments.positive_int,
                       default=None,
-                      help='episodes per envelope candidate (default 4)')
+                      help='episodes per envelope candidate (default '
+                           f'{robust_envelope.SELECTION_REPLICATES})')
   parser.add_argument('--top', type=arguments.positive_int, default=None,
-                      help='envelope candidates per velocity bin '
-                           '(default 20)')
+                      help='envelope candidates per velocity bin (default '
+                           f'{robust_envelope.TOP_CANDIDATES})')
   parser.add_argument('--bins', type=arguments.positive_int, default=None,
-                      help='velocity bins of the envelope (default 25)')
+                      help='velocity bins of the envelope (default '
+                           f'{envelope.DEFAULT_BINS})')
   parser.add_argument('--targets', type=arguments.target_velocity_list,
                       default=None,
                       help="target velocities (default: the paper's 46)")

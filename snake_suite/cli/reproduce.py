@@ -130,11 +130,17 @@ def _reproduce_tasks(out: pathlib.Path) -> None:
   results = suite_tasks.run_stages(out)
   comparison = suite_tasks.format_comparison(
       [suite_tasks.compare(name, table) for name, table in results.items()])
-  print(comparison)
+  sections = [f'### {name} (means over {suite_tasks.REPLICATES.k} '
+              f'replicates, 95 % CIs)\n\n'
+              f'{suite_tasks.format_summary(name, table)}'
+              for name, table in results.items()]
+  text = '\n\n'.join([comparison, *sections])
+  print(text)
   report = out / 'report.md'
-  text = report.read_text() if report.exists() else ''
-  fileio.write_text(report, text + '\n## The suite\'s other tasks\n\n'
-                    f'Tables in `tasks/`.\n\n{comparison}\n')
+  previous = report.read_text() if report.exists() else ''
+  fileio.write_text(report, previous + '\n## The suite\'s other tasks\n\n'
+                    f'Tables in `tasks/` (per replicate: '
+                    f'`tasks/<table>_replicates.csv`).\n\n{text}\n')
 
 
 def _estimate_text(budget: reproduce.Budget) -> str:

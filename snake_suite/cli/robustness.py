@@ -1,15 +1,18 @@
 """`snake-suite robustness --out DIR`: controllers on changed robots.
 
 The shipped PPO policy (or `--controller`) and the most efficient
-gait-equation set of the grid table at each target, on the nominal robot,
-at several floor frictions and mass scales and with a locked joint
-(`snake_suite.experiments.robustness`). About 30 s on 2 cores by default;
-`--quick` takes a few seconds. Explicit flags override `--quick`'s values.
+gait-equation set of the shipped replicated envelope (or `--grid`) at each
+target, on the nominal robot, at several floor frictions and mass scales
+and with a locked joint, K replicate episodes per point
+(`snake_suite.experiments.robustness`). A few minutes on 2 cores by
+default; `--quick` takes seconds. Explicit flags override `--quick`'s
+values.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from snake_suite.cli import arguments
 from snake_suite.experiments import robustness
@@ -43,9 +46,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--controller', default='ppo:pretrained',
                       metavar='SPEC',
                       help='the learned controller (default ppo:pretrained)')
-  parser.add_argument('--grid', help='grid table the gait sets are picked '
-                                     'from (default: shipped)')
-  parser.add_argument('--seed', type=int, default=0)
+  parser.add_argument('--grid', help='grid-search table the gait sets are '
+                                     'picked from (default: the shipped '
+                                     'replicated envelope)')
+  parser.add_argument('--replicates', type=arguments.positive_int,
+                      help='K, episodes per point (default '
+                           f'{full.replicates.k}; --quick '
+                           f'{robustness.QUICK.replicates.k})')
+  parser.add_argument('--seed', type=arguments.non_negative_int, default=0,
+                      help='seed of replicate 0; replicate r uses seed + r')
   parser.add_argument('--workers', type=arguments.positive_int, default=2,
                       help='evaluation processes (default 2)')
   parser.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -61,20 +70,27 @@ def settings_of(args: argparse.Namespace) -> robustness.Settings:
   chosen = {field: getattr(args, field) for field in (
       'targets', 'frictions', 'mass_scales', 'locked_joints', 'steps',
       'skip')}
-  return robustness.Settings(**{
+  report = dataclasses.replace(
+      base.replicates, first_seed=args.seed,
+      k=base.replicates.k if args.replicates is None else args.replicates)
+  return robustness.Settings(replicates=report, **{
       field: getattr(base, field) if value is None else value
       for field, value in chosen.items()})
 
 
 def run(args: argparse.Namespace) -> int:
   settings = settings_of(args)
-  grid = tables.table_or_shipped(args.grid, 'grid')
+  grid = (robustness.gait_table() if args.grid is None
+          else tables.table_or_shipped(args.grid, 'grid'))
   table = robustness.write_report(args.out, settings, args.controller, grid,
-                                  args.seed, args.workers,
-                                  progress=not args.quiet)
+                                  args.workers, progress=not args.quiet)
+  summary = robustness.summarise(table)
   columns = ['controller', 'variant', 'value', 'target_velocity_mps',
-             'velocity_mps', 'tracking_error_mps', 'power_w']
-  print(table[columns].to_string(index=False, float_format='%.4f'))
-  print(f'Wrote {args.out}/{robustness.RESULTS_CSV} and '
-        f'{args.out}/{robustness.FIGURE_STEM}.png')
+             'replicates', 'velocity_mps', 'velocity_mps_ci_low',
+             'velocity_mps_ci_high', 'power_w', 'power_w_ci_low',
+             'power_w_ci_high']
+  print(summary[columns].to_string(index=False, float_format='%.4f'))
+  print(f'Wrote {args.out}/{robustness.RESULTS_CSV} (one row per '
+        f'replicate), {robustness.SUMMARY_CSV} (means, 95 % intervals) and '
+        f'{robustness.FIGURE_STEM}.png')
   return 0

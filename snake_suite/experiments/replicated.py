@@ -563,6 +563,7 @@ def _has_tabulate() -> bool:
 # --- Shipped results and `reproduce`'s check of them -------------------------
 
 SHIPPED_SUMMARY = 'replicated_summary.json'
+SHIPPED_SELECTION = 'replicated_selection.csv.gz'
 _SHIPPED_TABLES = {  # run folder file -> shipped file (package pretrained/).
     'comparison.csv': 'replicated_comparison.csv',
     'claims.csv': 'replicated_claims.csv',
@@ -596,6 +597,16 @@ def ship(run_dir, folder) -> list[str]:
     name = f'replicated_envelope_rows_{scale}.csv.gz'
     tables.write_table(rows, folder / name)
     written.append(name)
+  # The candidates' selection episodes: what the envelope was chosen on,
+  # and where `experiments.robustness` picks its gaits.
+  selection = sorted((run_dir / ENVELOPE_FOLDER / 'selection').glob(
+      'replicate_seed*.csv.gz'), key=lambda p: int(
+          p.name[len('replicate_seed'):].split('.')[0]))
+  if selection:
+    tables.write_table(pd.concat([tables.read_table(p) for p in selection],
+                                 ignore_index=True),
+                       folder / SHIPPED_SELECTION)
+    written.append(SHIPPED_SELECTION)
   for name in (*summary['policies'], *summary.get('variants', {})):
     target = f'replicated_policy_{_safe_name(name)}.csv'
     shutil.copyfile(run_dir / POLICY_FOLDER / f'{_safe_name(name)}.csv',

@@ -13,14 +13,18 @@ Figure 5 picks it), on robustness variants of the task
   locked_joint     one joint seized at its initial (straight) angle for
                    the whole episode (value: the joint, head joint 1).
 
-Each variant is a fixed value, so every row is one deterministic episode
-(the controllers and the seed are those of the nominal protocol). The gait
-sets do not track a target; their "tracking error" is the distance from
-the target velocity they were chosen for. OUT receives:
+Each variant is a fixed value; each point (controller, variant, value,
+target) is the protocol's K replicate episodes (`replicates.REPORT`: seeds
+0..7 from joint angles perturbed by 1e-3 rad), because one episode of this
+robot is one draw from a wide distribution. The gait sets do not track a
+target; their "tracking error" is the distance from the target velocity
+they were chosen for. OUT receives:
 
-  robustness.csv       one row per controller, variant, value and target:
-                       velocity_mps, tracking_error_mps, power_w, ...;
-  robustness.png/.svg  mean velocity against each variant's value.
+  robustness.csv          one row per replicate of each point (its `seed`):
+                          velocity_mps, tracking_error_mps, power_w, ...;
+  robustness_summary.csv  one row per point: each figure's mean and 95 %
+                          interval (`replicates.summarise_table`);
+  robustness.png/.svg     mean velocity against each variant's value.
 """
 
 from __future__ import annotations
@@ -37,20 +41,25 @@ import torch
 from matplotlib.figure import Figure
 
 from snake_suite.agents import controllers, gait
-from snake_suite.experiments import parallel
-from snake_suite.protocol import evaluation, tables, unavailable
+from snake_suite.experiments import parallel, replicated
+from snake_suite.protocol import evaluation, replicates, tables, unavailable
 from snake_suite.utils import fileio, locks
 from snake_suite.visualisation import figures, ppo_figures
 
-__all__ = ['RESULTS_CSV', 'FIGURE_STEM', 'COLUMNS', 'NOMINAL', 'Settings',
-    'FULL', 'QUICK', 'Variant', 'variants', 'best_gait_specs',
-    'evaluate_robustness', 'figure', 'write_report']
+__all__ = ['RESULTS_CSV', 'SUMMARY_CSV', 'FIGURE_STEM', 'COLUMNS',
+    'POINT_COLUMNS', 'NOMINAL', 'Settings', 'FULL', 'QUICK', 'Variant',
+    'variants', 'gait_table', 'best_gait_specs', 'evaluate_robustness',
+    'summarise', 'figure', 'write_report']
 
 RESULTS_CSV = 'robustness.csv'
+SUMMARY_CSV = 'robustness_summary.csv'
 FIGURE_STEM = 'robustness'
 COLUMNS = ('controller', 'spec', 'variant', 'value', 'target_velocity_mps',
            'velocity_mps', 'tracking_error_mps', 'power_w', 'diverged',
            'steps', 'skip', 'seed')
+# The columns that name a point; its K replicates share them.
+POINT_COLUMNS = ('controller', 'spec', 'variant', 'value',
+                 'target_velocity_mps', 'steps', 'skip')
 NOMINAL = 'nominal'
 # The figures a diverged episode lacks (written 'n/a', `unavailable.mark`).
 _FIGURE_COLUMNS = ('velocity_mps', 'tracking_error_mps', 'power_w')
@@ -66,8 +75,12 @@ class Settings:
   locked_joints: tuple[int, ...]  # 1..n_joints, head joint 1
   steps: int
   skip: int
+  replicates: replicates.Replicates = replicates.REPORT
 
   def __post_init__(self):
+    if not isinstance(self.replicates, replicates.Replicates):
+      raise ValueError(f'replicates must be a protocol.replicates.Replicates, '
+                       f'got {self.replicates!r}.')
     # On a frictionless floor the wheels have no grip and every episode
     # diverges (PPO and the gait sets alike): rows of NaN, not a result.
     bad = [f for f in self.frictions if not f > 0]
@@ -79,13 +92,16 @@ class Settings:
 
 
 # The default: the authors' friction down to about half, +-50 % mass, the
-# middle joint seized; the protocol's 1000 steps (about 30 s on 2 cores).
+# middle joint seized; the protocol's 1000 steps and K = 8 replicates (288
+# episodes, a few minutes on 2 cores).
 FULL = Settings(targets=(0.1, 0.2), frictions=(0.6, 0.8, 1.0, 1.25),
                 mass_scales=(0.5, 1.0, 1.5), locked_joints=(4,),
                 steps=evaluation.EPISODE_STEPS, skip=evaluation.SKIP_STEPS)
-# `--quick`: one target, the range's ends, short episodes (a few seconds).
+# `--quick`: one target, the range's ends, short episodes, two replicates
+# (seconds; two so that the intervals exist, not to be cited).
 QUICK = Settings(targets=(0.1,), frictions=(0.6, 1.25), mass_scales=(0.5, 1.5),
-                 locked_joints=(4,), steps=300, skip=100)
+                 locked_joints=(4,), steps=300, skip=100,
+                 replicates=replicates.Replicates(k=2))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,9 +125,32 @@ def variants(settings: Settings) -> list[Variant]:
   return found
 
 
+def gait_table() -> pd.DataFrame:
+  """The replicated envelope's candidates, each its means over the 4
+  selection replicates the shipped envelope was chosen on
+  (`replicated_selection.csv.gz`): where the gait sets come from by
+  default. The robustness rows are then measured on the report seeds, so
+  choosing and reporting never share an episode; the single-episode grid
+  would pick the luckiest draw near each target, and the envelope's 24
+  chosen gaits leave gaps wider than 0.01 m/s (none near 0.2 m/s)."""
+  rows = tables.read_shipped_table(replicated.SHIPPED_SELECTION,
+                                   kind='replicated selection')
+  return replicates.summarise_table(rows, list(gait.PARAMETERS),
+                                    ('velocity_mps', 'power_w'))
+
+
+def _exact(value: float) -> str:
+  """The shortest text that reads back as `value`: '50' for a grid value,
+  all the digits of a BO set's (6 significant digits would run another
+  gait than the table's)."""
+  short = f'{value:g}'
+  return short if float(short) == value else repr(value)
+
+
 def best_gait_specs(grid: pd.DataFrame, targets: Sequence[float]
                     ) -> dict[float, str]:
-  """Per target, the spec of the least-power grid set within 0.01 m/s.
+  """Per target, the spec of the least-power set of `grid` (a gait table:
+  the grid search's, or `gait_table()`) within 0.01 m/s.
 
   Raises:
     ValueError: No set of the table runs within 0.01 m/s of a target.
@@ -123,7 +162,7 @@ def best_gait_specs(grid: pd.DataFrame, targets: Sequence[float]
       raise ValueError(f'no gait-equation set of the grid table runs within '
                        f'{ppo_figures.SPEED_TOLERANCE} m/s of the target '
                        f'{target:g} m/s; choose other --targets.')
-    values = ','.join(f'{float(row[gait.PARAMETER_COLUMNS[p]]):g}'
+    values = ','.join(_exact(float(row[gait.PARAMETER_COLUMNS[p]]))
                       for p in gait.PARAMETERS)
     convention = str(row.get('convention', gait.DEFAULT_CONVENTION))
     specs[float(target)] = f'gait:{values}' + (
@@ -132,13 +171,16 @@ def best_gait_specs(grid: pd.DataFrame, targets: Sequence[float]
 
 
 def _evaluate_one(name: str, spec: str, target: float, variant: Variant,
-                  steps: int, skip: int, seed: int) -> dict:
-  """One row; module level so that worker processes can run it."""
+                  steps: int, skip: int, seed: int,
+                  report: replicates.Replicates) -> dict:
+  """One replicate's row; module level so that worker processes can run
+  it."""
   torch.set_num_threads(1)  # the same arithmetic in every process.
   policy = controllers.resolve(spec).make()
   result = evaluation.evaluate(policy, target_velocity=target, steps=steps,
                                skip=skip, seed=seed,
-                               task_kwargs=dict(variant.task_kwargs))
+                               task_kwargs=report.task_kwargs(
+                                   variant.task_kwargs))
   return {'controller': name, 'spec': spec, 'variant': variant.name,
           'value': variant.value, 'target_velocity_mps': target,
           'velocity_mps': result.velocity_mps,
@@ -148,20 +190,20 @@ def _evaluate_one(name: str, spec: str, target: float, variant: Variant,
 
 
 def evaluate_robustness(settings: Settings, grid: pd.DataFrame,
-                        controller: str = 'ppo:pretrained', seed: int = 0,
+                        controller: str = 'ppo:pretrained',
                         workers: int = 2, progress: bool = False
                         ) -> pd.DataFrame:
-  """Every controller on every variant at every target: the result table.
+  """Every controller on every variant at every target, K replicates each:
+  the result table, one row per replicate.
 
   The variants' task options are checked (an environment of each is built)
   before any episode runs. Rows come back in a fixed order for any number
   of `workers` (forked processes, one torch thread each).
 
   Args:
-    settings: Targets, variants and protocol length.
-    grid: The grid-search table the gait sets are picked from.
+    settings: Targets, variants, protocol length and replicates.
+    grid: The gait table the gait sets are picked from (`gait_table()`).
     controller: The learned controller's spec (`agents.controllers`).
-    seed: The protocol's environment seed.
     workers: Evaluation processes.
     progress: Show a progress bar.
 
@@ -176,22 +218,33 @@ def evaluate_robustness(settings: Settings, grid: pd.DataFrame,
     raise ValueError('targets must hold at least one target velocity.')
   controllers.resolve(controller)  # a bad spec fails before any work.
   found = variants(settings)
+  report = settings.replicates
   for variant in found:
-    evaluation.make_environment(None, settings.steps, seed,
-                                variant.task_kwargs).close()
+    evaluation.make_environment(None, settings.steps, report.first_seed,
+                                report.task_kwargs(variant.task_kwargs)
+                                ).close()
   gaits = best_gait_specs(grid, settings.targets)
   jobs = []
   for target in settings.targets:
     for name, spec in (('ppo', controller), ('gait', gaits[float(target)])):
       jobs += [(name, spec, float(target), variant, settings.steps,
-                settings.skip, seed) for variant in found]
+                settings.skip, seed, report)
+               for variant in found for seed in report.seeds]
   rows = parallel.run_jobs(_evaluate_one, jobs, workers, 'robustness', 'episode',
                             progress)
   return pd.DataFrame(rows, columns=list(COLUMNS))
 
 
+def summarise(table: pd.DataFrame) -> pd.DataFrame:
+  """One row per point: each figure's mean over its replicates and 95 %
+  interval (`replicates.summarise_table`; diverged replicates left out and
+  counted)."""
+  return replicates.summarise_table(table, POINT_COLUMNS, _FIGURE_COLUMNS)
+
+
 def _series(table: pd.DataFrame):
-  """(label, rows) per controller and target, in the table's order."""
+  """(label, rows) per controller and target, in the table's order, from a
+  `summarise` table (one row per point)."""
   keys = table[['controller', 'target_velocity_mps']].drop_duplicates()
   for controller, target in keys.itertuples(index=False):
     rows = table[(table['controller'] == controller) &
@@ -200,7 +253,9 @@ def _series(table: pd.DataFrame):
 
 
 def figure(table: pd.DataFrame) -> Figure:
-  """Mean velocity against friction and mass scale; nominal vs locked."""
+  """Mean velocity (over the replicates) against friction and mass scale;
+  nominal vs locked. `table`: per-replicate rows."""
+  table = summarise(table)
   fig = Figure(figsize=(12.0, 4.0), layout='constrained')
   axes = fig.subplots(1, 3, sharey=True)
   panels = (('floor_friction', 'wheel-floor sliding friction', 1.25),
@@ -251,34 +306,37 @@ def figure(table: pd.DataFrame) -> Figure:
 
 def write_report(out: str | pathlib.Path, settings: Settings = FULL,
                  controller: str = 'ppo:pretrained',
-                 grid: pd.DataFrame | None = None, seed: int = 0,
+                 grid: pd.DataFrame | None = None,
                  workers: int = 2, progress: bool = False) -> pd.DataFrame:
-  """Evaluates and writes robustness.csv and the figure into `out`.
+  """Evaluates and writes robustness.csv, its summary and the figure into
+  `out`.
 
   Args:
     out: The folder (created; one run at a time holds its lock).
     settings: See `Settings`; `FULL` by default.
     controller: The learned controller's spec.
-    grid: The grid table; None takes the shipped one.
-    seed, workers, progress: As `evaluate_robustness`.
+    grid: The gait table; None takes the shipped replicated envelope
+      (`gait_table`).
+    workers, progress: As `evaluate_robustness`.
 
   Returns:
-    The table written.
+    The per-replicate table written.
   """
   out = pathlib.Path(out)
   if grid is None:
-    grid = tables.load_baseline_table('grid')
+    grid = gait_table()
   with locks.folder_lock(out):
     # A run killed mid-write left its temporary files: clear them (the
     # writers are atomic, so nothing else is torn).
     fileio.remove_torn_writes(out)
-    table = evaluate_robustness(settings, grid, controller, seed, workers,
+    table = evaluate_robustness(settings, grid, controller, workers,
                                 progress)
     diverged = table['diverged'].astype(bool)
     written, notes = unavailable.mark(table, {
         column: 'the simulation diverged on this robot, so the episode has '
                 'no figures' for column in _FIGURE_COLUMNS})
     tables.write_table(written, out / RESULTS_CSV)
+    tables.write_table(summarise(table), out / SUMMARY_CSV)
     figures.save_figure(figure(table), str(out / FIGURE_STEM))
   if diverged.any():
     which = ', '.join(dict.fromkeys(

@@ -1,7 +1,7 @@
 """Any controller against the shipped envelope, without recomputing it.
 
 The replicated run (`replicated.run_experiment`) spends most of its time
-choosing the gait envelope: 211 candidates on selection seeds, then the
+choosing the gait envelope: 231 candidates on selection seeds, then the
 chosen gaits on the report seeds, in both velocity scales. The package
 ships those report rows (`replicated_envelope_rows_{scale}.csv.gz`), so a
 new controller (another training seed, a variant trained in the authors'

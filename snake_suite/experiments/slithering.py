@@ -44,7 +44,7 @@ import pandas as pd
 
 from snake_suite.agents import gait
 from snake_suite.physics import energy
-from snake_suite.protocol import envelope, evaluation, tables
+from snake_suite.protocol import envelope, evaluation, replicates, tables
 from snake_suite.utils import fileio
 
 __all__ = ['HU2009', 'VALIDATION_GAIT', 'BUDGETS', 'DOMAIN', 'TASK',
@@ -336,8 +336,10 @@ def hu_model_speed(q: np.ndarray, qdot: np.ndarray, dt: float,
 
 def run_episode(ratio: float, steps: int, skip: int, seed: int = 0,
                 lateral_friction: float = HU2009['mu_t'],
-                params: Sequence[float] = VALIDATION_GAIT) -> dict:
-  """One closed-loop gait episode on the wheel-less task at mu_t / mu_f.
+                params: Sequence[float] = VALIDATION_GAIT,
+                task_kwargs: Mapping | None = None) -> dict:
+  """One closed-loop gait episode on the wheel-less task at mu_t / mu_f
+  (`task_kwargs`: more task options, e.g. a replicate's perturbation).
 
   Returns:
     speed_mps (net centre-of-mass displacement over the window / time),
@@ -345,7 +347,8 @@ def run_episode(ratio: float, steps: int, skip: int, seed: int = 0,
     window's joint angles `q` and speeds `qdot`, (steps - skip, joints).
   """
   env = evaluation.make_environment(
-      None, steps, seed, {'axial_friction': lateral_friction / ratio,
+      None, steps, seed, {**(task_kwargs or {}),
+                          'axial_friction': lateral_friction / ratio,
                           'lateral_friction': lateral_friction},
       DOMAIN, TASK)
   policy = gait.GaitEquation.for_env(env, *params)
@@ -372,7 +375,8 @@ def run_episode(ratio: float, steps: int, skip: int, seed: int = 0,
 
 
 def validate(out_path: str | pathlib.Path, budget: str = 'default',
-             seed: int = 0) -> pd.DataFrame:
+             seed: int = 0, report: replicates.Replicates | None = None
+             ) -> pd.DataFrame:
   """Sweeps mu_t / mu_f on MuJoCo and Hu et al.'s model; writes the figure.
 
   Args:
@@ -380,13 +384,17 @@ def validate(out_path: str | pathlib.Path, budget: str = 'default',
       table is written beside it (same name, .csv).
     budget: A key of `BUDGETS` ('tiny' for tests, seconds; 'default' a
       few minutes on one core).
-    seed: Environment seed.
+    seed: Environment seed (of the one episode per ratio, without
+      `report`).
+    report: Replicates: K episodes per ratio from its perturbed starts
+      (seed column: the replicate's), each compared with the model run on
+      its own joint trajectory; the figure shows their means.
 
   Returns:
-    One row per ratio: the ratio, mu_f, mu_t, MuJoCo's speed, progress
-    velocity and power, Hu et al.'s model's speed (with inertia) with
-    mu_b = mu_f and with their measured mu_b / mu_f, and the same model
-    with the maximal-dissipation friction law.
+    One row per ratio (and replicate): the ratio, mu_f, mu_t, the seed,
+    MuJoCo's speed, progress velocity and power, Hu et al.'s model's speed
+    (with inertia) with mu_b = mu_f and with their measured mu_b / mu_f,
+    and the same model with the maximal-dissipation friction law.
 
   Raises:
     ValueError: An unknown budget.
@@ -395,9 +403,11 @@ def validate(out_path: str | pathlib.Path, budget: str = 'default',
   mu_t = HU2009['mu_t']
   asymmetry = HU2009['mu_b'] / HU2009['mu_f']
   rows = []
-  for ratio in settings['ratios']:
+  seeds = (seed,) if report is None else report.seeds
+  kwargs = None if report is None else report.task_kwargs()
+  for ratio, seed in itertools.product(settings['ratios'], seeds):
     run = run_episode(ratio, settings['steps'], settings['skip'], seed,
-                      mu_t)
+                      mu_t, task_kwargs=kwargs)
     mu_f = mu_t / ratio
     model = [hu_model_speed(run['q'], run['qdot'], run['dt'],
                             run['module_length'], mu_f, mu_t, mu_b,
@@ -406,7 +416,7 @@ def validate(out_path: str | pathlib.Path, budget: str = 'default',
              for mu_b, law in ((mu_f, 'hu'), (mu_f * asymmetry, 'hu'),
                                (mu_f, 'max_dissipation'))]
     rows.append({'friction_ratio': ratio, 'mu_f': mu_f, 'mu_t': mu_t,
-                 'mujoco_speed_mps': run['speed_mps'],
+                 'seed': seed, 'mujoco_speed_mps': run['speed_mps'],
                  'mujoco_velocity_mps': run['velocity_mps'],
                  'mujoco_power_w': run['power_w'],
                  'hu_model_speed_mps': model[0],
@@ -414,7 +424,8 @@ def validate(out_path: str | pathlib.Path, budget: str = 'default',
                  'max_dissipation_speed_mps': model[2]})
   table = pd.DataFrame(rows)
   out_path = pathlib.Path(out_path)
-  plot_validation(table, out_path)
+  plot_validation(table.groupby('friction_ratio', as_index=False,
+                                sort=False).mean(numeric_only=True), out_path)
   tables.write_table(table, out_path.with_suffix('.csv'))
   return table
 
@@ -476,8 +487,11 @@ def evaluate_gait(params: Sequence[float], steps: int, skip: int,
 
 
 def gait_grid(budget: str = 'small', y: float = 0.2, seed: int = 0,
-              task_kwargs: Mapping | None = None) -> pd.DataFrame:
-  """The budget's grid over (omega, A, lambda) at fixed y, one row per set.
+              task_kwargs: Mapping | None = None,
+              report: replicates.Replicates | None = None) -> pd.DataFrame:
+  """The budget's grid over (omega, A, lambda) at fixed y, one row per set
+  (one episode, `seed`) or, with `report`, per set and replicate (`seed`
+  column: the replicate's).
 
   Raises:
     ValueError: An unknown budget.
@@ -485,24 +499,41 @@ def gait_grid(budget: str = 'small', y: float = 0.2, seed: int = 0,
   settings = _check_budget(budget)
   grid = settings['grid']
   steps, skip = settings['grid_steps']  # the protocol's, but for 'tiny'.
-  rows = [evaluate_gait((omega, y, amplitude, lam), steps, skip, seed,
-                        task_kwargs)
+  seeds = (seed,) if report is None else report.seeds
+  kwargs = task_kwargs if report is None else report.task_kwargs(
+      task_kwargs)
+  rows = [{**evaluate_gait((omega, y, amplitude, lam), steps, skip, seed,
+                           kwargs), 'seed': seed}
           for omega, amplitude, lam in itertools.product(
-              grid['omega'], grid['amplitude_deg'], grid['lambda_deg'])]
+              grid['omega'], grid['amplitude_deg'], grid['lambda_deg'])
+          for seed in seeds]
   return pd.DataFrame(rows)
 
 
-def grid_table(results: pd.DataFrame, bins: int = 8) -> pd.DataFrame:
+def grid_table(results: pd.DataFrame, bins: int = 8,
+               wheeled: pd.DataFrame | None = None) -> pd.DataFrame:
   """The grid's most efficient gaits beside the wheeled snake's.
 
   The wheel-less lower envelope (least power per velocity bin), each row
-  with the wheeled snake's shipped gait envelope interpolated at the same
-  velocity (NaN outside its range) and both power floors.
+  with the wheeled snake's gait envelope interpolated at the same velocity
+  (NaN outside its range) and both power floors. Where `results` holds
+  replicates (several rows per set), each set is its means first, and the
+  rows keep each figure's 95 % interval (`<figure>_ci_low`, `_ci_high`).
+
+  Args:
+    results: `gait_grid` rows.
+    bins: Velocity bins of the wheel-less envelope.
+    wheeled: The wheeled envelope (velocity_mps, power_w); default the
+      shipped one (`envelope.default_envelope`).
   """
+  if results.duplicated(list(gait.PARAMETERS)).any():
+    results = replicates.summarise_table(
+        results, list(gait.PARAMETERS), ('velocity_mps', 'power_w',
+                                          'p_over_floor'))
   # Gaits that progress (0.01 m/s at least), as the comparison's targets.
   best = envelope.lower_envelope(
       results[results['velocity_mps'] >= 0.01], bins=bins)
-  wheeled = envelope.default_envelope()
+  wheeled = envelope.default_envelope() if wheeled is None else wheeled
   constants = evaluation.protocol_constants(evaluation.make_environment())
   v = best['velocity_mps'].to_numpy(dtype=float)
   table = pd.DataFrame({
@@ -513,6 +544,12 @@ def grid_table(results: pd.DataFrame, bins: int = 8) -> pd.DataFrame:
       'omega': best['omega'].to_numpy(), 'y': best['y'].to_numpy(),
       'amplitude_deg': best['amplitude_deg'].to_numpy(),
       'lambda_deg': best['lambda_deg'].to_numpy()})
+  for figure, name in (('velocity_mps', 'velocity_mps'),
+                       ('power_w', 'wheelless_power_w'),
+                       ('p_over_floor', 'wheelless_p_over_floor')):
+    for end in ('ci_low', 'ci_high'):
+      if f'{figure}_{end}' in best:
+        table[f'{name}_{end}'] = best[f'{figure}_{end}'].to_numpy(float)
   with np.errstate(divide='ignore', invalid='ignore'):
     table['wheeled_p_over_floor'] = (table['wheeled_power_w'] /
                                      constants.power_floor(v))

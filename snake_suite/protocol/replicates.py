@@ -25,8 +25,9 @@ Constants, with their reasons:
                         in its first step, so the gait is unchanged; yet
                         eleven orders of magnitude above floating-point
                         rounding, so the replicates sample the chaotic
-                        spread instead of rounding noise. On the envelope's
-                        211 candidates (selection seeds) the velocity's
+                        spread instead of rounding noise. On the first
+                        envelope's 211 candidates (selection seeds,
+                        2026-12-17) the velocity's
                         coefficient of variation is a median 0.5 % for the
                         gaits below 0.05 m/s and 4-9 % above, up to 100 %
                         for the most chaotic.

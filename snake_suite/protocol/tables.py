@@ -33,7 +33,7 @@ import pandas as pd
 
 import snake_suite
 from snake_suite.protocol import evaluation
-from snake_suite.utils import fileio
+from snake_suite.utils import fileio, versions
 
 __all__ = ['results_table', 'write_table', 'read_table', 'RESULTS_REQUIRED',
     'check_results_table', 'PACKAGE_FOLDER', 'TABLES', 'REQUIRED',
@@ -392,8 +392,7 @@ def export(grid_dir: str, bayesopt_dir: str, grid_command: str,
   Returns:
     The metadata written to `baselines_meta.json`.
   """
-  package_dir = package_dir or os.path.join(
-      os.path.dirname(os.path.abspath(__file__)), PACKAGE_FOLDER)
+  package_dir = package_dir or str(shipped(''))  # where `shipped` reads.
   os.makedirs(package_dir, exist_ok=True)
   grid = read_table(os.path.join(grid_dir, 'grid_results.csv'),
                     REQUIRED['grid'], kind=_KINDS['grid'])
@@ -408,6 +407,8 @@ def export(grid_dir: str, bayesopt_dir: str, grid_command: str,
       'snake_suite_version': snake_suite.__version__,
       'machine': {'cpus': os.cpu_count(), 'processor': platform.processor(),
                   'python': platform.python_version()},
+      # What `reproduce` compares: bit-exact only under the same versions.
+      'versions': versions.environment(),
       'grid': {**_run_record(grid_dir, grid_command), 'n_sets': len(grid),
                'n_diverged': int(grid['diverged'].sum())},
       'bayesopt': _run_record(bayesopt_dir, bayesopt_command),

@@ -3,17 +3,19 @@
 Single episodes of this robot are chaotic, so one rounding difference
 anywhere grows into a different episode. A figure is reproduced bit for bit
 only by the same releases of the simulator and its numerical stack
-(`requirements/lock.txt`) on the same kind of CPU. Measured on 2026-12-17,
-under the lock on an AVX2-only AMD EPYC, the shipped grid's envelope sets
-and PPO evaluations (made on an earlier machine of unrecorded CPU) moved by
-up to 59 % and 1.7 %. The issue that asked for the lock reported the same
-releases reproducing the PPO figure on its machine. The likeliest cause,
-not verified here for lack of a second CPU: numpy and torch choose their
-kernels (numpy's float64 cos, torch's tanh and matrix products) by the
-CPU's widest SIMD extension at run time. So `environment()` records the
-SIMD level beside the releases, and `compare` calls two environments the
-same only if both agree. Every shipped artefact of the replicated run
-records it, and `reproduce` compares it with the running one.
+(`requirements/lock.txt`) with the same numpy kernels. numpy picks its
+kernels (the gait equation's float64 sin among them) at run time by the
+SIMD level it finds: on an AVX-512 CPU its X86_V4 kernels, on an AVX2 CPU
+its X86_V3 ones, whose last bits differ. Measured (2026-12-24, docs/protocol.md):
+under the lock, the gait (2.0, 0.4, 120 deg, 120 deg) runs at 0.0966 m/s
+with numpy's AVX-512 kernels and at 0.2584 m/s with them disabled
+(`NPY_DISABLE_CPU_FEATURES="X86_V4,AVX512_ICL,AVX512_SPR"`), which is what
+an AVX2 machine measured; the PPO policy's episodes came out bit-identical
+on both. So `environment()` records numpy's active SIMD level (`simd`:
+'avx512f' for X86_V4, 'avx2' for X86_V3), and `compare` calls two
+environments the same only if both agree; an AVX-512 machine with those
+kernels disabled is then the same as an AVX2 one, and reproduces its
+artefacts bit for bit.
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ import functools
 import importlib.metadata
 import platform
 
-__all__ = ['PACKAGES', 'environment', 'compare', 'UNKNOWN', 'SAME',
-    'DIFFERENT']
+__all__ = ['PACKAGES', 'AVX2_KERNELS', 'environment', 'simd_level',
+    'compare', 'UNKNOWN', 'SAME', 'DIFFERENT']
 
 # The packages whose releases change simulated or learned numbers.
 PACKAGES = ('mujoco', 'dm-control', 'numpy', 'torch', 'scipy')
@@ -57,11 +59,31 @@ def environment() -> dict[str, str]:
   return found
 
 
+# numpy's x86 dispatch levels, widest first, by the names earlier artefacts
+# recorded (the CPU's widest extension, which numpy followed).
+_NUMPY_LEVELS = (('X86_V4', 'avx512f'), ('X86_V3', 'avx2'),
+                 ('X86_V2', 'sse4.2'))
+# What makes an AVX-512 machine run numpy's AVX2 kernels (set before numpy
+# is imported; harmless on a CPU without them).
+AVX2_KERNELS = {'NPY_DISABLE_CPU_FEATURES': 'X86_V4,AVX512_ICL,AVX512_SPR'}
+
+
 @functools.cache
 def simd_level() -> str:
-  """The widest x86 SIMD extension the CPU has ('avx512f', 'avx2', 'avx',
-  'none'), which numpy's and torch's kernel dispatch follow; the machine
-  name elsewhere (ARM's NEON/SVE dispatch likewise)."""
+  """numpy's widest active SIMD level on x86 ('avx512f', 'avx2',
+  'sse4.2'), which the numbers follow (module docstring); elsewhere, or on
+  a numpy without the dispatch tables, the CPU's widest extension from
+  /proc/cpuinfo ('avx512f', 'avx2', 'avx', 'none') or the machine name."""
+  try:
+    from numpy._core import _multiarray_umath as umath
+    features, dispatch = umath.__cpu_features__, (
+        *umath.__cpu_baseline__, *umath.__cpu_dispatch__)
+  except (ImportError, AttributeError):
+    features, dispatch = {}, ()
+  active = {name for name in dispatch if features.get(name, True)}
+  for name, level in _NUMPY_LEVELS:
+    if name in active:
+      return level
   try:
     with open('/proc/cpuinfo', encoding='utf-8') as f:
       flags = next((line.split(':', 1)[1].split() for line in f
