@@ -32,6 +32,7 @@ for bit the same ('reproduced'); under others, or without the metadata
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 from typing import Callable
@@ -112,10 +113,7 @@ def robustness_table(out: pathlib.Path, workers: int = 2,
                      report: replicates.Replicates = REPLICATES
                      ) -> tuple[pd.DataFrame, pd.DataFrame]:
   """(`robustness.summarise` of the full report, its per-replicate rows)."""
-  settings = robustness.Settings(**{
-      **{f: getattr(robustness.FULL, f) for f in (
-          'targets', 'frictions', 'mass_scales', 'locked_joints', 'steps',
-          'skip')}, 'replicates': report})
+  settings = dataclasses.replace(robustness.FULL, replicates=report)
   runs = robustness.write_report(out / 'robustness', settings,
                                  workers=workers)
   return robustness.summarise(runs), runs

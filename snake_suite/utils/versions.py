@@ -4,9 +4,9 @@ Single episodes of this robot are chaotic, so one rounding difference
 anywhere grows into a different episode. A figure is reproduced bit for bit
 only by the same releases of the simulator and its numerical stack
 (`requirements/lock.txt`) with the same numpy kernels. numpy picks its
-kernels (the gait equation's float64 sin among them) at run time by the
-SIMD level it finds: on an AVX-512 CPU its X86_V4 kernels, on an AVX2 CPU
-its X86_V3 ones, whose last bits differ. Measured (2026-12-24, docs/protocol.md):
+kernels at run time by the SIMD level it finds: on an AVX-512 CPU its
+X86_V4 kernels, on an AVX2 CPU its X86_V3 ones, whose last bits can differ (which kernel on the gait's
+path parts them was not isolated). Measured (2026-12-24, docs/protocol.md):
 under the lock, the gait (2.0, 0.4, 120 deg, 120 deg) runs at 0.0966 m/s
 with numpy's AVX-512 kernels and at 0.2584 m/s with them disabled
 (`NPY_DISABLE_CPU_FEATURES="X86_V4,AVX512_ICL,AVX512_SPR"`), which is what
@@ -23,6 +23,11 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import platform
+
+try:  # numpy's dispatch tables (private; absent in other numpy builds).
+  from numpy._core import _multiarray_umath as _umath
+except ImportError:
+  _umath = None
 
 __all__ = ['PACKAGES', 'AVX2_KERNELS', 'environment', 'simd_level',
     'compare', 'UNKNOWN', 'SAME', 'DIFFERENT']
@@ -74,12 +79,9 @@ def simd_level() -> str:
   'sse4.2'), which the numbers follow (module docstring); elsewhere, or on
   a numpy without the dispatch tables, the CPU's widest extension from
   /proc/cpuinfo ('avx512f', 'avx2', 'avx', 'none') or the machine name."""
-  try:
-    from numpy._core import _multiarray_umath as umath
-    features, dispatch = umath.__cpu_features__, (
-        *umath.__cpu_baseline__, *umath.__cpu_dispatch__)
-  except (ImportError, AttributeError):
-    features, dispatch = {}, ()
+  features = getattr(_umath, '__cpu_features__', {})
+  dispatch = (*getattr(_umath, '__cpu_baseline__', ()),
+              *getattr(_umath, '__cpu_dispatch__', ()))
   active = {name for name in dispatch if features.get(name, True)}
   for name, level in _NUMPY_LEVELS:
     if name in active:
