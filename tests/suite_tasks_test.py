@@ -123,3 +123,15 @@ def test_a_summary_prints_each_figure_with_its_interval():
   row = table.iloc[0]
   assert (f"| a | line | 0.15 [{row['mean_tracking_error_ci_low']:.4g}, "
           f"{row['mean_tracking_error_ci_high']:.4g}] |") in text
+
+
+def test_the_wheelless_table_sits_beside_the_replicated_envelope():
+  """The wheeled column is the shipped replicated envelope interpolated at
+  the wheel-less gaits' speeds (not its candidates, which are no envelope)."""
+  from snake_suite.protocol import envelope
+  table = tables.read_shipped_table(suite_tasks.REFERENCE['wheelless_grid'],
+                                    required=(), kind='reference')
+  expected = envelope.envelope_power_at(
+      table['velocity_mps'].to_numpy(float), suite_tasks.wheeled_envelope())
+  np.testing.assert_array_equal(table['wheeled_power_w'].to_numpy(float),
+                                expected)

@@ -1,8 +1,8 @@
 """`snake-suite robustness --out DIR`: controllers on changed robots.
 
 The shipped PPO policy (or `--controller`) and the most efficient
-gait-equation set of the shipped replicated envelope (or `--grid`) at each
-target, on the nominal robot, at several floor frictions and mass scales
+gait-equation set among the shipped envelope's candidates (or `--grid`'s
+sets) at each target, on the nominal robot, at several floor frictions and mass scales
 and with a locked joint, K replicate episodes per point
 (`snake_suite.experiments.robustness`). A few minutes on 2 cores by
 default; `--quick` takes seconds. Explicit flags override `--quick`'s
@@ -48,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help='the learned controller (default ppo:pretrained)')
   parser.add_argument('--grid', help='grid-search table the gait sets are '
                                      'picked from (default: the shipped '
-                                     'replicated envelope)')
+                                     "envelope's candidates, by their "
+                                     'selection-replicate means)')
   parser.add_argument('--replicates', type=arguments.positive_int,
                       help='K, episodes per point (default '
                            f'{full.replicates.k}; --quick '

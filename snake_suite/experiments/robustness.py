@@ -2,9 +2,10 @@
 
 The paper evaluates its controllers on the nominal robot only. This report
 runs the shared protocol (`evaluation.evaluate`) for the shipped PPO policy
-and for the most efficient gait-equation set of the shipped grid table at
-each target velocity (the least-power set within 0.01 m/s of it, as
-Figure 5 picks it), on robustness variants of the task
+and for the most efficient gait-equation set at each target velocity (the
+least-power set within 0.01 m/s of it, as Figure 5 picks it, among the
+shipped envelope's candidates by their selection-replicate means:
+`gait_table`), on robustness variants of the task
 (`TrackVelocity`'s options):
 
   nominal          the robot as shipped;

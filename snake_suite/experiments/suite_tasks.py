@@ -12,8 +12,8 @@ distribution:
                installation has it; on `follow_random` each replicate
                seed draws its own track;
   robustness   `robustness.write_report` (the shipped velocity policy and
-               the replicated envelope's gaits on changed friction, mass
-               and a locked joint);
+               gaits chosen among the replicated envelope's candidates on
+               changed friction, mass and a locked joint);
   wheelless    the small gait-equation grid on `track_velocity_wheelless`
                and its most efficient gaits beside the wheeled snake's
                replicated envelope, and the friction-ratio validation
@@ -48,7 +48,7 @@ from snake_suite.utils import fileio, versions
 
 __all__ = ['STAGES', 'REFERENCE', 'METADATA', 'REPLICATES',
     'TRACKING_CONTROLLERS', 'tracking_table', 'robustness_table',
-    'wheelless_tables', 'run_stages', 'ship', 'write_metadata', 'compare',
+    'wheeled_envelope', 'wheelless_tables_from', 'wheelless_tables', 'run_stages', 'ship', 'write_metadata', 'compare',
     'format_comparison', 'format_summary']
 
 STAGES = ('tracking', 'robustness', 'wheelless')
@@ -119,13 +119,27 @@ def robustness_table(out: pathlib.Path, workers: int = 2,
   return robustness.summarise(runs), runs
 
 
+def wheelless_tables_from(runs: pd.DataFrame) -> pd.DataFrame:
+  """The wheel-less grid table from its per-replicate rows."""
+  return slithering.grid_table(runs, wheeled=wheeled_envelope())
+
+
+def wheeled_envelope() -> pd.DataFrame:
+  """The wheeled snake's shipped replicated envelope (true scale): the
+  chosen gaits' means on the report replicates, which the wheel-less gaits
+  are set beside."""
+  return tables.read_shipped_table('replicated_envelope_true.csv',
+                                   ('velocity_mps', 'power_w'),
+                                   kind='replicated envelope')
+
+
 def wheelless_tables(out: pathlib.Path,
                      report: replicates.Replicates = REPLICATES
                      ) -> dict[str, tuple[pd.DataFrame, pd.DataFrame]]:
   """The wheel-less grid's envelope beside the wheeled replicated envelope,
   and the friction-ratio validation; each (summary, per-replicate rows)."""
   runs = slithering.gait_grid('small', report=report)
-  grid = slithering.grid_table(runs, wheeled=robustness.gait_table())
+  grid = wheelless_tables_from(runs)
   validation = slithering.validate(out / 'slithering.png', 'small',
                                    report=report)
   summary = replicates.summarise_table(validation, ('friction_ratio', 'mu_f',
