@@ -83,9 +83,9 @@ def run(args: argparse.Namespace) -> int:
   settings = settings_of(args)
   grid = (robustness.gait_table() if args.grid is None
           else tables.table_or_shipped(args.grid, 'grid'))
-  table = robustness.write_report(args.out, settings, args.controller, grid,
-                                  args.workers, progress=not args.quiet)
-  summary = robustness.summarise(table)
+  _, summary = robustness.write_report(args.out, settings, args.controller,
+                                      grid, args.workers,
+                                      progress=not args.quiet)
   columns = ['controller', 'variant', 'value', 'target_velocity_mps',
              'replicates', 'velocity_mps', 'velocity_mps_ci_low',
              'velocity_mps_ci_high', 'power_w', 'power_w_ci_low',

@@ -599,13 +599,9 @@ def ship(run_dir, folder) -> list[str]:
     written.append(name)
   # The candidates' selection episodes: what the envelope was chosen on,
   # and where `experiments.robustness` picks its gaits.
-  selection = sorted((run_dir / ENVELOPE_FOLDER / 'selection').glob(
-      'replicate_seed*.csv.gz'), key=lambda p: int(
-          p.name[len('replicate_seed'):].split('.')[0]))
-  if selection:
-    tables.write_table(pd.concat([tables.read_table(p) for p in selection],
-                                 ignore_index=True),
-                       folder / SHIPPED_SELECTION)
+  selection = _replicate_rows(run_dir / ENVELOPE_FOLDER / 'selection')
+  if len(selection):
+    tables.write_table(selection, folder / SHIPPED_SELECTION)
     written.append(SHIPPED_SELECTION)
   for name in (*summary['policies'], *summary.get('variants', {})):
     target = f'replicated_policy_{_safe_name(name)}.csv'
@@ -616,14 +612,19 @@ def ship(run_dir, folder) -> list[str]:
   return [SHIPPED_SUMMARY, *written]
 
 
-def _report_rows(run_dir, reading: str) -> pd.DataFrame:
-  folder = pathlib.Path(run_dir) / ENVELOPE_FOLDER / f'report_{reading}'
+def _replicate_rows(folder: pathlib.Path) -> pd.DataFrame:
+  """The per-seed tables of an envelope folder, in seed order, as one."""
   files = sorted(folder.glob('replicate_seed*.csv.gz'), key=lambda p: int(
       p.name[len('replicate_seed'):].split('.')[0]))
   if not files:  # an empty envelope simulates nothing.
     return pd.DataFrame(columns=['replicate', *evaluation.RESULT_COLUMNS])
   return pd.concat([tables.read_table(p) for p in files],
                    ignore_index=True)
+
+
+def _report_rows(run_dir, reading: str) -> pd.DataFrame:
+  return _replicate_rows(
+      pathlib.Path(run_dir) / ENVELOPE_FOLDER / f'report_{reading}')
 
 
 def shipped_summary() -> dict | None:

@@ -255,8 +255,7 @@ def _series(table: pd.DataFrame):
 
 def figure(table: pd.DataFrame) -> Figure:
   """Mean velocity (over the replicates) against friction and mass scale;
-  nominal vs locked. `table`: per-replicate rows."""
-  table = summarise(table)
+  nominal vs locked. `table`: a `summarise` table."""
   fig = Figure(figsize=(12.0, 4.0), layout='constrained')
   axes = fig.subplots(1, 3, sharey=True)
   panels = (('floor_friction', 'wheel-floor sliding friction', 1.25),
@@ -308,7 +307,8 @@ def figure(table: pd.DataFrame) -> Figure:
 def write_report(out: str | pathlib.Path, settings: Settings = FULL,
                  controller: str = 'ppo:pretrained',
                  grid: pd.DataFrame | None = None,
-                 workers: int = 2, progress: bool = False) -> pd.DataFrame:
+                 workers: int = 2, progress: bool = False
+                 ) -> tuple[pd.DataFrame, pd.DataFrame]:
   """Evaluates and writes robustness.csv, its summary and the figure into
   `out`.
 
@@ -321,7 +321,7 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
     workers, progress: As `evaluate_robustness`.
 
   Returns:
-    The per-replicate table written.
+    (the per-replicate table, its `summarise` table), as written.
   """
   out = pathlib.Path(out)
   if grid is None:
@@ -337,8 +337,9 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
         column: 'the simulation diverged on this robot, so the episode has '
                 'no figures' for column in _FIGURE_COLUMNS})
     tables.write_table(written, out / RESULTS_CSV)
-    tables.write_table(summarise(table), out / SUMMARY_CSV)
-    figures.save_figure(figure(table), str(out / FIGURE_STEM))
+    summary = summarise(table)
+    tables.write_table(summary, out / SUMMARY_CSV)
+    figures.save_figure(figure(summary), str(out / FIGURE_STEM))
   if diverged.any():
     which = ', '.join(dict.fromkeys(
         f'{c} on {v}={x:g}' if v != NOMINAL else f'{c} on {v}'
@@ -346,4 +347,4 @@ def write_report(out: str | pathlib.Path, settings: Settings = FULL,
                                             'value']].itertuples(index=False)))
     warnings.warn(f'{int(diverged.sum())} of {len(table)} episodes diverged '
                   f'({which}); {"; ".join(notes)}.', stacklevel=2)
-  return table
+  return table, summary

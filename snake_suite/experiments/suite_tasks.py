@@ -114,9 +114,9 @@ def robustness_table(out: pathlib.Path, workers: int = 2,
                      ) -> tuple[pd.DataFrame, pd.DataFrame]:
   """(`robustness.summarise` of the full report, its per-replicate rows)."""
   settings = dataclasses.replace(robustness.FULL, replicates=report)
-  runs = robustness.write_report(out / 'robustness', settings,
-                                 workers=workers)
-  return robustness.summarise(runs), runs
+  runs, summary = robustness.write_report(out / 'robustness', settings,
+                                          workers=workers)
+  return summary, runs
 
 
 def wheelless_tables_from(runs: pd.DataFrame) -> pd.DataFrame:
