@@ -23,6 +23,7 @@ nav:
       - PPO: ppo.md
   - Results:
       - The reproduced comparison: comparison.md
+      - How little power a slither takes: frontier.md
       - Validation against the authors' logs: validation.md
       - The evaluation protocol: protocol.md
       - Reproduction: reproduction.md

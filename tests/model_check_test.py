@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from snake_suite.agents import gait
-from snake_suite.experiments import model_check
+from snake_suite.agents import controllers, gait
+from snake_suite.experiments import energy_audit, model_check
 
 WHEELS = 18  # two per module of the default 9-module snake.
 DT = 0.0125  # s, the default physics timestep.
@@ -124,3 +124,17 @@ def test_run_of_fewer_steps_than_the_skip():
 def test_measure_at_the_default_timestep():
   stats = model_check.measure(_gait(), 60, skip=10)
   assert stats.grounded_wheels <= WHEELS
+
+
+def test_energy_audit_reads_the_forces_of_the_state_it_reads():
+  """The wheels' loads add up to the snake's weight (the environment's own
+  data, between steps, pairs new contacts with old forces: about 10 x), and
+  the floor's two terms add up to the floor."""
+  policy = controllers.resolve('gait:1.0,0.3,110,100').make()
+  a = energy_audit.audit(policy, 0.1, steps=80, skip=20)
+  assert 0.9 < a.load_total_over_weight < 1.1
+  assert a.floor_rolling + a.floor_sliding == pytest.approx(a.floor)
+  assert a.damper > 0 and a.power > 0
+  assert 0 < a.sliding_force_ratio_median <= 1.0 + 1e-6
+  with pytest.raises(ValueError):
+    energy_audit.audit(policy, 0.1, steps=10, skip=20)

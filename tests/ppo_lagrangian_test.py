@@ -182,6 +182,48 @@ def test_a_met_constraint_drives_the_multipliers_to_zero():
   assert trainer.multipliers.tolist() == [0.0]
 
 
+def test_a_run_resumed_across_the_curriculum_switch_is_uninterrupted(
+    tmp_path):
+  # Killed after update 3, checkpointed at update 2: the switch (after 64
+  # steps) is redone from the saved scale and multipliers.
+  config = _config(checkpoint_every=2, lagrangian_start_step=64)
+  whole = ppo.train.run(config, tmp_path / 'whole', progress=False)
+  part = ppo.train.Trainer(config)
+  (tmp_path / 'part').mkdir()
+  part.train(tmp_path / 'part', progress=False, until_update=3)
+  resumed = ppo.train.run(config, tmp_path / 'part', progress=False)
+  got, expected = resumed.agent.state_dict(), whole.agent.state_dict()
+  for key in expected:
+    assert torch.equal(got[key], expected[key]), key
+  np.testing.assert_array_equal(resumed.multipliers, whole.multipliers)
+  assert resumed.ret_rms.var == whole.ret_rms.var
+
+
+def test_the_curriculum_trains_on_the_task_reward_then_switches():
+  # Two updates (64 steps) on the task's reward: the multipliers hold their
+  # start and the rewards are the task's; then -P / scale and dual steps.
+  trainer = _trained(schedule=(0.25,), warmup_episodes=0,
+                     lagrangian_start_step=64)
+  task = _trained(schedule=(0.25,), warmup_episodes=0, objective='reward')
+  multipliers = _multipliers(trainer)
+  assert multipliers[:2].tolist() == [1.0, 1.0]
+  for row, reward_row in zip(trainer.log[:2], task.log[:2]):
+    assert row['reward_mean'] == reward_row['reward_mean']
+  assert all(row['reward_mean'] == pytest.approx(-row['power'] / 50.0)
+             for row in trainer.log[2:])
+  assert multipliers[-1] > 1.0  # the far target's constraint, from update 3.
+  # Before the switch the update is the reward run's (zero multipliers).
+  for a, b in zip(trainer.log[:2], task.log[:2]):
+    assert a['pg_loss'] == b['pg_loss']
+
+
+def test_a_curriculum_that_never_switches_is_refused():
+  with pytest.raises(ValueError, match='lagrangian_start_step.*never'):
+    _config(lagrangian_start_step=UPDATES * 32)
+  with pytest.raises(ValueError, match='PPOConfig.lagrangian_start_step'):
+    _config(lagrangian_start_step=-1)
+
+
 def test_rewards_are_minus_power_over_the_scale():
   trainer = _trained(total_timesteps=32, lagrangian_power_scale=8.0)
   row = trainer.log[0]

@@ -9,7 +9,7 @@ import pytest
 
 from snake_suite import cli, suite
 from snake_suite.agents import controllers
-from snake_suite.experiments import claims, reproduce
+from snake_suite.experiments import claims, frontier, reproduce
 from snake_suite.protocol import evaluation
 from snake_suite.visualisation import recording, replay
 
@@ -105,12 +105,17 @@ def test_small_full_run_writes_the_report_and_resumes(tmp_path, capsys,
   for name in ('report.md', 'comparison.csv', 'summary.json',
                'ppo_results.csv', 'envelope_results.csv', 'episodes.rrd'):
     assert (out / name).is_file(), name
-  for stem in ('figure3', 'figure4', 'figure5', 'figure3_replicated'):
+  for stem in ('figure3', 'figure4', 'figure5', 'figure3_replicated',
+               'frontier'):
     for suffix in ('.png', '.svg'):
       assert (out / (stem + suffix)).stat().st_size > 0
   comparison = pd.read_csv(out / 'comparison.csv')
   assert list(comparison['target_velocity_mps']) == list(
       reproduce.SMALL.targets)
+  assert '## Beyond the paper: how far from the power floor' in (
+      out / 'report.md').read_text()
+  assert set(pd.read_csv(out / 'frontier.csv')['target_velocity_mps']) == set(
+      frontier.TARGETS)
   summary = json.loads((out / 'summary.json').read_text())
   assert summary['envelope_drift'] < 1e-9  # Re-simulation matches the table.
   assert summary['recorded'] == ['ppo_0.05', 'gait_0.05', 'ppo_0.25',

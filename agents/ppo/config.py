@@ -132,6 +132,13 @@ class PPOConfig:
   lagrangian_power_scale: float = 50.0
   """Objective lagrangian: the reward is -P / this, W (50: the shipped
   policy's mean training power was 46 W)."""
+  lagrangian_start_step: int = 0
+  """Objective lagrangian: environment steps trained on the task's reward
+  (the paper's) before the Lagrangian objective takes over, a curriculum
+  within the same budget. Meanwhile the cost critic learns and the
+  multipliers hold lagrangian_init; at the switch the reward's running
+  scale restarts. 0: Lagrangian from the first step (from a standing
+  start, runs stood still: docs/ppo.md)."""
 
   def __post_init__(self):
     self.policy_hidden = tuple(int(h) for h in self.policy_hidden)
@@ -162,6 +169,13 @@ class PPOConfig:
         raise ValueError(f'PPOConfig.{changed[0]} ({flags}) applies only '
                          "with objective 'lagrangian' (--objective "
                          f'lagrangian); objective is {self.objective!r}.')
+    if (self.lagrangian_start_step and
+        self.lagrangian_start_step >= self.total_timesteps):
+      raise ValueError(
+          f'PPOConfig.lagrangian_start_step (--lagrangian-start-step) must '
+          f'be below total_timesteps {self.total_timesteps}, got '
+          f'{self.lagrangian_start_step}: the Lagrangian phase would never '
+          'start.')
     if self.executor == 'ray' and self.num_workers < 1:
       raise ValueError('PPOConfig.executor ray needs num_workers >= 1 '
                        '(--num-workers: the rollout actors).')
@@ -250,6 +264,8 @@ _FIELD_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
         'lagrangian_tolerance', 'lagrangian_lr', 'lagrangian_power_scale')},
     'lagrangian_init': (_is_float(0.0, low_open=False),
                         'a finite number >= 0'),
+    'lagrangian_start_step': (_is_int(0, MAX_TOTAL_TIMESTEPS),
+                              'an integer >= 0'),
     'ray_address': (lambda v: v is None or (isinstance(v, str) and v.strip()),
                     'None or a Ray address HOST:PORT'),
     'value_hidden': (lambda v: all(h >= 1 for h in v), 'layer sizes >= 1'),

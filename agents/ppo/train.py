@@ -312,6 +312,11 @@ class Trainer:
       rollout['cost'] = {**cost, 'next_cost_value': self._cost_value(obs)}
     return rollout
 
+  def _lagrangian_phase(self) -> bool:
+    """Whether the rollout being batched (it starts at global_step) is
+    past the curriculum's reward phase (`lagrangian_start_step`)."""
+    return self.global_step >= self.config.lagrangian_start_step
+
   def _cost_value(self, obs: np.ndarray) -> np.ndarray:
     """V_c of raw observations, as `_value` reads V."""
     nobs = torch.from_numpy(algorithm.normalize_obs(obs, self.obs_rms,
@@ -329,7 +334,12 @@ class Trainer:
     batch and figures get the cost's (`_cost_batch`).
     """
     c = self.config
-    if cost is not None:
+    if cost is not None and self._lagrangian_phase():
+      if self.global_step < c.lagrangian_start_step + c.batch_size:
+        # The curriculum's switch (`lagrangian_start_step`): another reward
+        # from here on, so its running scale starts afresh.
+        self.ret_rms = algorithm.RunningMeanStd(())
+        self._returns = np.zeros_like(self._returns)
       rewards = lagrangian.rewards(power, c)
     raw_rewards, finished_returns = rewards, []
     rewards = np.zeros_like(raw_rewards)
@@ -380,10 +390,13 @@ class Trainer:
       episode_targets.extend(targets[step][last])
     target_errors = lagrangian.target_errors(
         np.array(errors), np.array(episode_targets), self.multiplier_targets)
-    self.multipliers = lagrangian.dual_step(self.multipliers, target_errors,
-                                            c)
-    sample_multipliers = self.multipliers[lagrangian.target_index(
-        self.multiplier_targets, targets)]
+    if self._lagrangian_phase():
+      self.multipliers = lagrangian.dual_step(self.multipliers,
+                                              target_errors, c)
+      sample_multipliers = self.multipliers[lagrangian.target_index(
+          self.multiplier_targets, targets)]
+    else:  # the curriculum's reward phase: the task's advantages alone.
+      sample_multipliers = np.zeros_like(targets)
     batch.update({
         'cost_advantages': torch.from_numpy(
             cost_advantages.reshape(-1)).float(),

@@ -45,6 +45,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     'wave-search': ('wave_search', 'CMA-ES over the shaped wave gait: '
                                    'least power at a tracked speed '
                                    '(resumable)'),
+    'frontier': ('frontier', 'every controller against the power floor at '
+                             'five targets, with intervals (no simulation)'),
     'train': ('train', 'train the PPO gait controller (resumable)'),
     'figure4': ('figure4', "the paper's Figure 4: power against velocity "
                            'of the grid search and BO'),

@@ -6,7 +6,8 @@ import argparse
 import pathlib
 
 from snake_suite.cli import CommandError, arguments
-from snake_suite.experiments import model_check, validation
+from snake_suite.agents import controllers
+from snake_suite.experiments import energy_audit, model_check, validation
 from snake_suite.protocol import tables
 from snake_suite.utils import fileio
 
@@ -28,9 +29,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--gaits', type=arguments.positive_int, default=16,
                       help='Table-1 gaits in the rank correlation (>= 3)')
   parser.add_argument('--seed', type=int, default=0)
+  parser.add_argument('--energy-audit', metavar='SPEC', action='append',
+                      default=[],
+                      help='instead: where a controller\'s power goes '
+                           '(wheel dampers, wheel-floor friction, sub-Coulomb '
+                           'sliding, wheel loads) in one protocol episode, '
+                           'report replicate --seed; repeatable')
+  parser.add_argument('--target', type=arguments.target_velocity,
+                      default=0.2,
+                      help='with --energy-audit: v_t, m/s (default 0.2)')
 
 
 def run(args: argparse.Namespace) -> int:
+  if args.energy_audit:
+    for spec in args.energy_audit:
+      print(energy_audit.format_audit(spec, energy_audit.audit(
+          controllers.resolve(spec).make(), args.target, seed=args.seed)))
+    return 0
   if args.against_authors:
     out = pathlib.Path(args.out)
     sets, bands = validation.per_set(out_dir=out / 'per_set')

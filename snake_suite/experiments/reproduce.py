@@ -53,6 +53,7 @@ from snake_suite.agents import (
 )
 from snake_suite.experiments import (
   claims,
+  frontier,
   ppo_report,
   replicated,
   replicated_figures,
@@ -392,6 +393,7 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   figures.save_figure(ppo_figures.figure5(ppo_row, gait_row),
                       str(out / 'figure5'))
   _replicated_figure3(out)
+  frontier_section = _frontier(out)
   recorded = (record_both(artefacts, envelope, budget, out / 'episodes.rrd',
                           seed, trajectories) if record else [])
   gait_types = {v: _gait_type(artefacts.policy, v, budget, seed,
@@ -417,8 +419,30 @@ def write_report(out: pathlib.Path, artefacts: Artefacts, budget: Budget,
   fileio.write_text(out / 'summary.json',
                     json.dumps(_jsonable(summary), indent=2) + '\n')
   fileio.write_text(out / 'report.md',
-                    _markdown(summary, comparison, measured, variants))
+                    _markdown(summary, comparison, measured, variants) +
+                    frontier_section)
   return summary
+
+
+def _frontier(out: pathlib.Path) -> str:
+  """The power-floor table from the shipped replicate rows (no simulation;
+  `experiments.frontier`) and its report section."""
+  controllers, missing = frontier.shipped_controllers()
+  table, winners = frontier.write_report(out, controllers)
+  left_out = (f"\n\nNot shipped with this installation, left out: "
+              f"{', '.join(missing)}." if missing else '')
+  return f"""
+## Beyond the paper: how far from the power floor
+
+Per target, on the shipped replicated run's 8 report replicates (95 %
+intervals; true velocity): the power floor, the grid + BO envelope, the
+CMA-ES wave gait, PPO with the paper's reward and PPO-Lagrangian, one row
+per training seed (`snake-suite frontier --out DIR`; docs/frontier.md).{left_out}
+
+{frontier.format_table(table, winners)}
+
+![P / P_floor](frontier.png)
+"""
 
 
 VELOCITY_TASK = 'snake/track_velocity'
