@@ -36,7 +36,7 @@ import os
 import socket
 import time
 import warnings
-from typing import Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -166,8 +166,13 @@ class RayExecutor:
   CONNECT_TIMEOUT_S = 5.0
 
   def __init__(self, engine_kwargs: Mapping, address: str | None = None,
-               num_cpus: int | None = None):
+               num_cpus: int | None = None,
+               function: Callable[[Any, Mapping], Any] | None = None):
     """Connects to `address`, or starts a local Ray instance.
+
+    Each chunk runs as `function(chunk, engine_kwargs)` with nthread 1
+    (default `evaluate_chunk`: gait-equation sets on a cached engine); a
+    module-level function, so that Ray can ship it by reference.
 
     Raises:
       ValueError: Ray is not installed, or nothing answers at `address`
@@ -187,7 +192,7 @@ class RayExecutor:
                include_dashboard=False, log_to_driver=False)
     # One rollout thread per task: Ray spreads tasks over the CPUs.
     self._engine_kwargs = {**engine_kwargs, 'nthread': 1}
-    self._remote = ray.remote(num_cpus=1)(evaluate_chunk)
+    self._remote = ray.remote(num_cpus=1)(function or evaluate_chunk)
 
   @staticmethod
   def check_address(address: str, timeout: float = CONNECT_TIMEOUT_S
@@ -230,8 +235,8 @@ class RayExecutor:
     """Tasks that run at once: the cluster's CPUs."""
     return max(1, int(self._ray.cluster_resources().get('CPU', 1)))
 
-  def map(self, chunks: Sequence[pd.DataFrame]
-          ) -> Iterator[tuple[int, pd.DataFrame]]:
+  def map(self, chunks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+    """Yields (index, result) per chunk, as they finish."""
     kwargs = self._ray.put(self._engine_kwargs)
     pending = {self._remote.remote(params, kwargs): i
                for i, params in enumerate(chunks)}

@@ -26,6 +26,11 @@ feasible candidate (by its selection-seed figures) is then reported on the
 protocol's fresh report replicates (`protocol.replicates.REPORT`): the
 search's own figures carry its winner's curse, the report's do not.
 
+On a Ray cluster (`run(..., executor='ray')`, `--executor ray`) each
+generation's candidates are split over the cluster's CPUs; a candidate's
+copies are its own, so the figures are those of one local batch (tested)
+and a run may resume on either executor.
+
 Resumable: every finished generation is written atomically to
 `generations.json`; a rerun replays them into a fresh CMA-ES (which, for
 the same seed, asks for the same candidates: checked, not assumed) and
@@ -172,6 +177,45 @@ def evaluate_candidates(vectors: np.ndarray, config: WaveSearchConfig
           'diverged': diverged.reshape(shape).any(1)}
 
 
+def evaluate_chunk(vectors: np.ndarray, config: dict
+                   ) -> dict[str, np.ndarray]:
+  """`evaluate_candidates` of a chunk, for a Ray task (the config as the
+  dict `dataclasses.asdict` gives, which `search.RayExecutor` sets to one
+  thread)."""
+  return evaluate_candidates(vectors, WaveSearchConfig(**config))
+
+
+class _Candidates:
+  """Evaluates a generation here, or split over a Ray cluster's CPUs.
+
+  Each candidate's episodes are its own copies of the vector env, so a
+  chunk's figures are those of the whole generation evaluated at once
+  (tested); the chunks come back in order.
+  """
+
+  def __init__(self, config: WaveSearchConfig, executor: str,
+               address: str | None):
+    self._config = config
+    self._ray = (search.RayExecutor(dataclasses.asdict(config), address,
+                                    num_cpus=config.nthread,
+                                    function=evaluate_chunk)
+                 if executor == 'ray' else None)
+
+  def __call__(self, vectors: np.ndarray) -> dict[str, np.ndarray]:
+    if self._ray is None:
+      return evaluate_candidates(vectors, self._config)
+    n = min(len(vectors), self._ray.parallelism)
+    bounds = np.linspace(0, len(vectors), n + 1).astype(int)
+    done = dict(self._ray.map([vectors[a:b] for a, b in
+                               zip(bounds[:-1], bounds[1:])]))
+    return {key: np.concatenate([done[i][key] for i in range(n)])
+            for key in done[0]}
+
+  def close(self) -> None:
+    if self._ray is not None:
+      self._ray.close()
+
+
 def start_vector(config: WaveSearchConfig) -> np.ndarray:
   """The shipped replicated envelope's gait nearest v_t, as a wave."""
   gaits = pd.read_csv(tables.shipped('replicated_envelope_true.csv'))
@@ -219,7 +263,8 @@ def _replay(es, log: Sequence[dict]) -> None:
 
 
 def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
-        max_generations: int | None = None) -> dict | None:
+        max_generations: int | None = None, executor: str = 'local',
+        address: str | None = None) -> dict | None:
   """Runs or resumes the search into `out_dir`.
 
   Args:
@@ -227,11 +272,17 @@ def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
     config: The search.
     progress: Print one line per generation.
     max_generations: Stop after this many new generations (tests).
+    executor: 'local' (one vector env, `config.nthread` threads) or 'ray'
+      (each generation's candidates split over the cluster's CPUs; the
+      same figures). Not part of the run's settings: a run may resume on
+      the other.
+    address: The Ray cluster (HOST:PORT); None starts a local instance.
 
   Returns:
     The result (also `result.json`) once every generation ran and the best
     candidate was reported on the report replicates, else None.
   """
+  search.check_executor(executor, address)  # before any work.
   settings = config.settings()
   box = _Box(config.harmonics)
   with locks.folder_lock(out_dir):
@@ -241,28 +292,18 @@ def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
     es = _strategy(config, box.to_unit(start_vector(config)))
     _replay(es, log)
     started, new = time.perf_counter(), 0
-    while len(log) < config.generations and (
-        max_generations is None or new < max_generations):
-      unit = np.asarray(es.ask())
-      figures = evaluate_candidates(box.from_unit(unit), config)
-      f = penalised(figures['velocity'], figures['power'],
-                    config.target_velocity, config.tolerance_mps,
-                    figures['diverged'])
-      es.tell(list(unit), list(f))
-      log.append({'unit_candidates': unit.tolist(), 'f': f.tolist(),
-                  'velocity': figures['velocity'].tolist(),
-                  'power': figures['power'].tolist(),
-                  'diverged': figures['diverged'].tolist()})
-      fileio.write_json(log_path, log)
-      new += 1
-      if progress:
-        print(f'generation {len(log)}/{config.generations}: best f '
-              f'{f.min():.3f} W, v {figures["velocity"][f.argmin()]:.4f} '
-              f'm/s', flush=True)
+    evaluate = _Candidates(config, executor, address)
+    try:
+      while len(log) < config.generations and (
+          max_generations is None or new < max_generations):
+        _generation(es, box, config, evaluate, log, log_path, progress)
+        new += 1
+    finally:
+      evaluate.close()
     search.check_claimed(out_dir)
     search.log_run(out_dir, {'started': search.utc_now(),
                              'wall_s': time.perf_counter() - started,
-                             'generations': new,
+                             'generations': new, 'executor': executor,
                              'load_average_at_end': list(os.getloadavg())})
     if len(log) < config.generations:
       return None
@@ -270,6 +311,26 @@ def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
     if os.path.exists(done):  # reported before: nothing is simulated again.
       return fileio.read_json(done)
     return _report(out_dir, config, box, log)
+
+
+def _generation(es, box: _Box, config: WaveSearchConfig, evaluate,
+                log: list, log_path: str, progress: bool) -> None:
+  """One generation: ask, evaluate, tell, and the log written atomically."""
+  unit = np.asarray(es.ask())
+  figures = evaluate(box.from_unit(unit))
+  f = penalised(figures['velocity'], figures['power'],
+                config.target_velocity, config.tolerance_mps,
+                figures['diverged'])
+  es.tell(list(unit), list(f))
+  log.append({'unit_candidates': unit.tolist(), 'f': f.tolist(),
+              'velocity': figures['velocity'].tolist(),
+              'power': figures['power'].tolist(),
+              'diverged': figures['diverged'].tolist()})
+  fileio.write_json(log_path, log)
+  if progress:
+    print(f'generation {len(log)}/{config.generations}: best f '
+          f'{f.min():.3f} W, v {figures["velocity"][f.argmin()]:.4f} '
+          f'm/s', flush=True)
 
 
 def _report(out_dir: str, config: WaveSearchConfig, box: _Box,

@@ -1,6 +1,7 @@
 """CMA-ES over the shaped wave (`agents.wave_search`): figures, penalty,
 resume after a kill, and bad input."""
 
+import dataclasses
 import json
 import os
 
@@ -76,6 +77,42 @@ def test_killed_mid_generation_resumes_to_the_same_result(uninterrupted,
   with open(os.path.join(out, wave_search.LOG)) as a, open(
       os.path.join(full_dir, wave_search.LOG)) as b:
     assert json.load(a) == json.load(b)
+
+
+def test_candidates_in_chunks_have_the_figures_of_one_batch():
+  # What the Ray executor relies on: a candidate's copies are its own.
+  config = wave_search.WaveSearchConfig(**TINY)
+  rng = np.random.default_rng(0)
+  low, high = wave_gait.bounds(1)
+  vectors = low + rng.uniform(0.3, 0.7, (3, len(low))) * (high - low)
+  whole = wave_search.evaluate_candidates(vectors, config)
+  parts = [wave_search.evaluate_chunk(vectors[a:b], dataclasses.asdict(
+      config) | {'nthread': 1}) for a, b in ((0, 1), (1, 3))]
+  for key, values in whole.items():
+    np.testing.assert_array_equal(
+        values, np.concatenate([p[key] for p in parts]), key)
+
+
+def test_a_local_run_resumed_on_ray_ends_the_same(uninterrupted, tmp_path):
+  pytest.importorskip('ray', reason='Ray is optional: pip install '
+                                    "'snake-suite[ray]' to test its executor")
+  full_dir, full = uninterrupted
+  config = wave_search.WaveSearchConfig(**TINY)
+  out = str(tmp_path / 'w')
+  assert wave_search.run(out, config, progress=False,
+                         max_generations=1) is None
+  assert wave_search.run(out, config, progress=False, executor='ray') == full
+  with open(os.path.join(out, wave_search.LOG)) as a, open(
+      os.path.join(full_dir, wave_search.LOG)) as b:
+    assert json.load(a) == json.load(b)
+
+
+def test_an_address_without_ray_is_refused(tmp_path):
+  with pytest.raises(ValueError, match='--address 1.2.3.4:6379 is for '
+                                       '--executor ray'):
+    wave_search.run(str(tmp_path / 'w'), wave_search.WaveSearchConfig(**TINY),
+                    address='1.2.3.4:6379')
+  assert not (tmp_path / 'w').exists()  # refused before claiming a folder.
 
 
 def test_an_edited_log_does_not_replay(tmp_path):

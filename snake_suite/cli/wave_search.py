@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from snake_suite.agents import wave_search
+from snake_suite.agents import search, wave_search
 from snake_suite.cli import arguments
 
 
@@ -49,6 +49,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
   parser.add_argument('--threads', type=arguments.positive_int,
                       default=fields['nthread'],
                       help='physics threads (default %(default)s)')
+  parser.add_argument('--executor', choices=search.EXECUTORS,
+                      default='local',
+                      help="'ray': each generation's candidates split over "
+                           "a Ray cluster's CPUs (the same figures)")
+  parser.add_argument('--address', default=None,
+                      help='address of a running Ray cluster (with '
+                           '--executor ray only; refused otherwise)')
   parser.add_argument('--quiet', action='store_true',
                       help='no line per generation')
 
@@ -60,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
       replicates=args.replicates, sigma0=args.sigma0,
       tolerance_mps=args.tolerance, steps=args.steps, skip=args.skip,
       seed=args.seed, nthread=args.threads)
-  result = wave_search.run(args.out, config, progress=not args.quiet)
+  result = wave_search.run(args.out, config, progress=not args.quiet,
+                           executor=args.executor, address=args.address)
   if result is None:
     print(f'partial run saved in {args.out}; rerun the same command to '
           'resume.')
