@@ -125,3 +125,36 @@ def test_the_shipped_rows_pair_with_the_shipped_envelope():
     for target in frontier.TARGETS:
       rows = c.at(target)
       assert rows is not None and len(rows) == k, (c.name, target)
+
+
+def _comparison(name, ratio_true, ratio_paper, below_true=46, tracking=0.005):
+  rows = []
+  for scale, ratio in (('true', ratio_true), ('paper', ratio_paper)):
+    for i, target in enumerate(np.round(np.arange(0.025, 0.2501, 0.005), 3)):
+      saving = 100 * (1 - ratio)
+      rows.append({'scale': scale, 'policy': name, 'replicates': K,
+                   'target_velocity_mps': target, 'velocity': target,
+                   'saving_pct': saving, 'saving_pct_ci_low': saving - 1,
+                   'saving_pct_ci_high': saving + 1,
+                   'tracking_error': tracking,
+                   'tracking_error_ci_low': tracking - 1e-3,
+                   'tracking_error_ci_high': tracking + 1e-3,
+                   'verdict': 'holds' if scale == 'paper' or i < below_true
+                   else 'fails'})
+  return pd.DataFrame(rows)
+
+
+def test_goals_need_the_ratio_every_target_and_tracking():
+  met = frontier.goals(_comparison('a', 0.60, 0.62), 'a')
+  assert met['meets_goals'] and met['below_true'] == met['targets'] == 46
+  assert met['ratio_true'] == pytest.approx(0.60)
+  assert met['ratio_true_ci_high'] == pytest.approx(0.61)
+  # The ratio's upper bound above 0.65 on one scale; one target above the
+  # envelope; one tracking interval over the tolerance: each one fails.
+  assert not frontier.goals(_comparison('b', 0.60, 0.645), 'b')['meets_goals']
+  assert not frontier.goals(_comparison('c', 0.60, 0.60, below_true=45),
+                            'c')['meets_goals']
+  off = frontier.goals(_comparison('d', 0.60, 0.60, tracking=0.0105), 'd')
+  assert not off['meets_goals'] and off['tracks'] == 0
+  assert '| a | 0.600 [0.590, 0.610] |' in frontier.format_goals(
+      pd.DataFrame([met]))

@@ -8,6 +8,7 @@ rows (e.g. a `snake-suite replicates` run's policy rows) with `--rows`."""
 from __future__ import annotations
 
 import argparse
+import pathlib
 
 from snake_suite.cli import arguments
 from snake_suite.experiments import frontier
@@ -51,5 +52,5 @@ def run(args: argparse.Namespace) -> int:
     print(f'not shipped, left out: {name}')
   table, winners = frontier.write_report(args.out, controllers,
                                          targets=args.targets)
-  print(frontier.format_table(table, winners))
+  print((pathlib.Path(args.out) / 'frontier.md').read_text(), end='')
   return 0

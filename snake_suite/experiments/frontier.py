@@ -48,7 +48,8 @@ from snake_suite.visualisation import figures
 
 __all__ = ['TARGETS', 'FAMILIES', 'Controller', 'frontier_table', 'best',
            'format_table', 'figure', 'shipped_controllers', 'ship_wave',
-           'WAVE_ROWS', 'TABLE']
+           'load_controllers', 'write_report', 'goals', 'shipped_goals',
+           'format_goals', 'WAVE_ROWS', 'TABLE']
 
 # The issue's five targets (m/s, true velocity): the paper's schedule.
 TARGETS = (0.05, 0.10, 0.15, 0.20, 0.25)
@@ -411,8 +412,10 @@ def write_report(out_dir, controllers: Sequence[Controller],
                  floor: Callable[[np.ndarray], np.ndarray] | None = None,
                  targets: Sequence[float] = TARGETS
                  ) -> tuple[pd.DataFrame, pd.DataFrame]:
-  """Writes `TABLE`, frontier_best.csv, frontier.md and the figure
-  (frontier.png, .svg) into `out_dir`; returns (table, winners)."""
+  """Writes `TABLE`, frontier_best.csv, frontier_goals.csv (the shipped
+  learned controllers against the goals, `shipped_goals`), frontier.md and
+  the figure (frontier.png, .svg) into `out_dir`; returns (table,
+  winners)."""
   if envelope_rows is None:
     envelope_rows = shipped_envelope.envelope_rows('true')
   table = frontier_table(controllers, envelope_rows,
@@ -422,6 +425,86 @@ def write_report(out_dir, controllers: Sequence[Controller],
   out.mkdir(parents=True, exist_ok=True)
   tables.write_table(table, out / TABLE)
   tables.write_table(winners, out / 'frontier_best.csv')
-  fileio.write_text(out / 'frontier.md', format_table(table, winners) + '\n')
+  text = format_table(table, winners)
+  learned = shipped_goals()
+  if len(learned):
+    tables.write_table(learned, out / 'frontier_goals.csv')
+    text += '\n\n' + format_goals(learned)
+  fileio.write_text(out / 'frontier.md', text + '\n')
   figures.save_figure(figure(table), str(out / 'frontier'))
   return table, winners
+
+
+# --- The issue's goals, per learned controller ------------------------------
+
+GOAL_RATIO = 0.65  # P / P_envelope at 0.15 m/s, on both scales.
+# Shipped replicated comparisons (46 targets, both scales) per family.
+COMPARISONS = {'ppo': 'replicated_comparison.csv',
+               'lagrangian': 'replicated_lagrangian_comparison.csv'}
+
+
+def goals(comparison: pd.DataFrame, name: str,
+          velocity: float = replicated.HEADLINE_VELOCITY) -> dict:
+  """One learned controller against the goals, from its 46-target
+  comparison in both scales (`replicated.compare` rows of both).
+
+  The ratio P / P_envelope = 1 - saving, at the target where the
+  controller runs nearest `velocity` in each scale (the headline's rule);
+  'below' counts the targets whose difference interval lies below 0;
+  tracking is decided on the true scale (the one it was trained on).
+  """
+  row = {'controller': name}
+  met = True
+  for scale in replicated.SCALES:
+    table = comparison[comparison['scale'] == scale]
+    at = replicated._at(table, velocity)
+    ratio = 1.0 - at['saving_pct'] / 100.0
+    high = 1.0 - at['saving_pct_ci_low'] / 100.0
+    row[f'ratio_{scale}'] = ratio
+    row[f'ratio_{scale}_ci_low'] = 1.0 - at['saving_pct_ci_high'] / 100.0
+    row[f'ratio_{scale}_ci_high'] = high
+    counts = table['verdict'].value_counts()
+    row[f'below_{scale}'] = int(counts.get(intervals.HOLDS, 0))
+    row[f'above_{scale}'] = int(counts.get(intervals.FAILS, 0))
+    row[f'undecided_{scale}'] = int(counts.get(intervals.UNDECIDED, 0))
+    row['targets'] = len(table)
+    met &= bool(np.isfinite(high) and high <= GOAL_RATIO)
+    met &= row[f'below_{scale}'] == len(table)
+  tracking = replicated.tracking(comparison[comparison['scale'] == 'true'])
+  row['tracks'] = tracking['holds']
+  row['worst_tracking_error'] = float(comparison.loc[
+      comparison['scale'] == 'true', 'tracking_error'].max())
+  row['meets_goals'] = met and tracking['holds'] == row['targets']
+  return row
+
+
+def shipped_goals() -> pd.DataFrame:
+  """`goals` of every shipped learned controller (paper's reward seeds,
+  PPO-Lagrangian seeds where shipped)."""
+  rows = []
+  for family, file in COMPARISONS.items():
+    resource = tables.shipped(file)
+    if not resource.is_file():
+      continue
+    with resource.open('r', encoding='utf-8') as f:
+      table = tables.read_table(f)
+    for name, comparison in table.groupby('policy', sort=True):
+      rows.append({'family': family, **goals(comparison, name)})
+  return pd.DataFrame(rows)
+
+
+def format_goals(table: pd.DataFrame) -> str:
+  """Markdown: each learned controller against the goals."""
+  lines = ['| controller | P / P_envelope at 0.15 m/s, true | paper scale | '
+           'below / above / undecided (true; paper) | tracks within '
+           '0.01 m/s | all goals |', '|---|---|---|---|---|---|']
+  for _, r in table.iterrows():
+    ratios = [f"{r[f'ratio_{s}']:.3f} [{r[f'ratio_{s}_ci_low']:.3f}, "
+              f"{r[f'ratio_{s}_ci_high']:.3f}]" for s in replicated.SCALES]
+    counts = '; '.join(f"{r[f'below_{s}']}/{r[f'above_{s}']}/"
+                       f"{r[f'undecided_{s}']}" for s in replicated.SCALES)
+    lines.append(f"| {r['controller']} | {ratios[0]} | {ratios[1]} | "
+                 f"{counts} | {r['tracks']} of {r['targets']} (worst "
+                 f"{r['worst_tracking_error']:.4f} m/s) | "
+                 f"{'met' if r['meets_goals'] else 'not met'} |")
+  return '\n'.join(lines)

@@ -439,8 +439,7 @@ intervals; true velocity): the power floor, the grid + BO envelope, the
 CMA-ES wave gait, PPO with the paper's reward and PPO-Lagrangian, one row
 per training seed (`snake-suite frontier --out DIR`; docs/frontier.md).{left_out}
 
-{frontier.format_table(table, winners)}
-
+{(out / 'frontier.md').read_text()}
 ![P / P_floor](frontier.png)
 """
 
