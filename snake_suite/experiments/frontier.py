@@ -63,9 +63,12 @@ WAVE_ROWS = 'frontier_wave_rows.csv'     # shipped: the CMA-ES report rows.
 WAVE_RUNS = 'frontier_wave_runs.json'    # shipped: their specs and costs.
 TABLE = 'frontier.csv'                   # shipped: the table itself.
 # The shipped per-replicate rows of each PPO seed, by family.
+# `ppo_ten_targets` trained on the ten-target schedule the PPO-Lagrangian
+# seeds train on (one seed of the paper's reward).
 PPO_ROWS = {'ppo': {'ppo_seed1': 'replicated_policy_seed1.csv',
                     'ppo_seed2': 'replicated_policy_seed2.csv',
-                    'ppo_seed3': 'replicated_policy_seed3.csv'},
+                    'ppo_seed3': 'replicated_policy_seed3.csv',
+                    'ppo_ten_targets': 'replicated_policy_ten_targets.csv'},
             'lagrangian': {
                 'lagrangian_seed1': 'replicated_policy_lagrangian_seed1.csv',
                 'lagrangian_seed2': 'replicated_policy_lagrangian_seed2.csv',
@@ -439,8 +442,9 @@ def write_report(out_dir, controllers: Sequence[Controller],
 
 GOAL_RATIO = 0.65  # P / P_envelope at 0.15 m/s, on both scales.
 # Shipped replicated comparisons (46 targets, both scales) per family.
-COMPARISONS = {'ppo': 'replicated_comparison.csv',
-               'lagrangian': 'replicated_lagrangian_comparison.csv'}
+COMPARISONS = {'ppo': ('replicated_comparison.csv',
+                       'replicated_ten_targets_comparison.csv'),
+               'lagrangian': ('replicated_lagrangian_comparison.csv',)}
 
 
 def goals(comparison: pd.DataFrame, name: str,
@@ -482,14 +486,15 @@ def shipped_goals() -> pd.DataFrame:
   """`goals` of every shipped learned controller (paper's reward seeds,
   PPO-Lagrangian seeds where shipped)."""
   rows = []
-  for family, file in COMPARISONS.items():
-    resource = tables.shipped(file)
-    if not resource.is_file():
-      continue
-    with resource.open('r', encoding='utf-8') as f:
-      table = tables.read_table(f)
-    for name, comparison in table.groupby('policy', sort=True):
-      rows.append({'family': family, **goals(comparison, name)})
+  for family, files in COMPARISONS.items():
+    for file in files:
+      resource = tables.shipped(file)
+      if not resource.is_file():
+        continue
+      with resource.open('r', encoding='utf-8') as f:
+        table = tables.read_table(f)
+      for name, comparison in table.groupby('policy', sort=True):
+        rows.append({'family': family, **goals(comparison, name)})
   return pd.DataFrame(rows)
 
 
