@@ -138,3 +138,12 @@ def test_energy_audit_reads_the_forces_of_the_state_it_reads():
   assert 0 < a.sliding_force_ratio_median <= 1.0 + 1e-6
   with pytest.raises(ValueError):
     energy_audit.audit(policy, 0.1, steps=10, skip=20)
+
+
+def test_energy_audit_on_replicates_gives_each_figure_an_interval(capsys):
+  make = controllers.resolve('gait:1.0,0.3,110,100').make
+  table = energy_audit.audit_replicates(make, 0.1, k=2, steps=60, skip=20)
+  assert table['replicate'].tolist() == [0, 1]
+  assert table['velocity'].iloc[0] != table['velocity'].iloc[1]  # perturbed.
+  text = energy_audit.format_replicates('gait', table)
+  assert '2 report replicates' in text and 'sliding_force_ratio_mean' in text

@@ -35,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            '(wheel dampers, wheel-floor friction, sub-Coulomb '
                            'sliding, wheel loads) in one protocol episode, '
                            'report replicate --seed; repeatable')
+  parser.add_argument('--replicates', type=arguments.positive_int,
+                      default=1,
+                      help='with --energy-audit: the first K report '
+                           'replicates, each figure with its 95 %% CI '
+                           '(default 1: replicate --seed alone)')
   parser.add_argument('--target', type=arguments.target_velocity,
                       default=0.2,
                       help='with --energy-audit: v_t, m/s (default 0.2)')
@@ -43,8 +48,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
   if args.energy_audit:
     for spec in args.energy_audit:
-      print(energy_audit.format_audit(spec, energy_audit.audit(
-          controllers.resolve(spec).make(), args.target, seed=args.seed)))
+      controller = controllers.resolve(spec)
+      if args.replicates == 1:
+        print(energy_audit.format_audit(spec, energy_audit.audit(
+            controller.make(), args.target, seed=args.seed)))
+      else:
+        print(energy_audit.format_replicates(spec, energy_audit.audit_replicates(
+            controller.make, args.target, args.replicates)))
     return 0
   if args.against_authors:
     out = pathlib.Path(args.out)

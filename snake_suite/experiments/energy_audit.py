@@ -29,12 +29,14 @@ from typing import Callable
 
 import mujoco
 import numpy as np
+import pandas as pd
 
 from snake_suite import suite
 from snake_suite.physics import energy
-from snake_suite.protocol import evaluation, replicates
+from snake_suite.protocol import evaluation, intervals, replicates
 
-__all__ = ['EnergyAudit', 'audit', 'format_audit']
+__all__ = ['EnergyAudit', 'audit', 'audit_replicates', 'format_audit',
+           'format_replicates']
 
 SLIDING_MPS = 1e-3  # a contact point moving faster than this slides.
 
@@ -161,3 +163,36 @@ def format_audit(name: str, a: EnergyAudit) -> str:
       f'  wheel loads: {a.load_min_over_equal:.2f}-'
       f'{a.load_max_over_equal:.2f} x m g / n_wheels (all together '
       f'{a.load_total_over_weight:.3f} x m g)')
+
+
+def audit_replicates(make_policy: Callable[[], Callable], target_velocity: float,
+                     k: int = replicates.REPORT.k,
+                     steps: int = evaluation.EPISODE_STEPS,
+                     skip: int = evaluation.SKIP_STEPS) -> pd.DataFrame:
+  """`audit` of the protocol's first k report replicates (a fresh policy
+  each): one row per replicate, so that every figure carries an interval
+  (one chaotic episode is no evidence)."""
+  rows = []
+  for r in range(k):
+    a = audit(make_policy(), target_velocity, steps, skip,
+              seed=replicates.REPORT_SEED + r)
+    rows.append({'replicate': r, **dataclasses.asdict(a)})
+  return pd.DataFrame(rows)
+
+
+# The figures `format_replicates` prints, with their digits.
+_FIGURES = (('velocity', 4), ('power', 2), ('p_over_floor', 3),
+            ('damper', 2), ('floor_rolling', 2), ('contact_friction', 2),
+            ('sliding_force_ratio_mean', 3), ('sliding_force_ratio_p10', 3),
+            ('load_min_over_equal', 2), ('load_max_over_equal', 2))
+
+
+def format_replicates(name: str, table: pd.DataFrame) -> str:
+  """Mean [95 % CI] over the replicates of each figure."""
+  table = table.assign(p_over_floor=table['power'] / table['floor'])
+  lines = [f"{name} at v_t = {table['target_velocity'].iloc[0]:.3f} m/s, "
+           f'{len(table)} report replicates, mean [95 % CI]:']
+  for figure, digits in _FIGURES:
+    lines.append(f'  {figure}: ' + intervals.mean_interval(
+        table[figure]).format(digits))
+  return '\n'.join(lines)
