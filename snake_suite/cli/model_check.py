@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from snake_suite.cli import CommandError, arguments
 from snake_suite.agents import controllers
+from snake_suite.cli import CommandError, arguments
 from snake_suite.experiments import energy_audit, model_check, validation
 from snake_suite.protocol import tables
 from snake_suite.utils import fileio

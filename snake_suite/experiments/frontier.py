@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import warnings
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -109,10 +109,13 @@ def _columns(row: dict, name: str, interval: intervals.Interval) -> None:
 
 
 def _tracking(error: intervals.Interval) -> str:
-  """'holds' (interval below the tolerance), 'fails' (above), else
-  'undecided'."""
-  return intervals.verdict(dataclasses.replace(
-      error, low=error.low - TOLERANCE, high=error.high - TOLERANCE))
+  """'holds' (interval at or below the tolerance), 'fails' (above it),
+  else 'undecided': `replicated.tracking`'s rule, for one target."""
+  if np.isfinite(error.high) and error.high <= TOLERANCE:
+    return intervals.HOLDS
+  if np.isfinite(error.low) and error.low > TOLERANCE:
+    return intervals.FAILS
+  return intervals.UNDECIDED
 
 
 def frontier_table(controllers: Sequence[Controller],
@@ -133,13 +136,13 @@ def frontier_table(controllers: Sequence[Controller],
     ValueError: A controller's replicate count differs from the
       envelope's (they must share the seeds to be paired).
   """
-  env_v, env_p = replicated._envelope_arrays(envelope_rows, 'velocity_mps')
+  env_v, env_p = replicated.envelope_arrays(envelope_rows, 'velocity_mps')
   k = len(env_v)
   out = []
   for target in targets:
     target = float(target)
     f_target = float(floor(np.array([target]))[0])
-    envelope = intervals.bootstrap(lambda i: replicated._envelope_at(
+    envelope = intervals.bootstrap(lambda i: replicated.envelope_at(
         np.full(i.shape[:-1], target), np.nanmean(env_v[i], axis=-2),
         np.nanmean(env_p[i], axis=-2)), k)
     row = {'target_velocity_mps': target, 'family': 'envelope',
@@ -461,7 +464,7 @@ def goals(comparison: pd.DataFrame, name: str,
   met = True
   for scale in replicated.SCALES:
     table = comparison[comparison['scale'] == scale]
-    at = replicated._at(table, velocity)
+    at = replicated.nearest_target(table, velocity)
     ratio = 1.0 - at['saving_pct'] / 100.0
     high = 1.0 - at['saving_pct_ci_low'] / 100.0
     row[f'ratio_{scale}'] = ratio

@@ -44,7 +44,8 @@ from snake_suite.protocol import (
 )
 from snake_suite.utils import fileio, locks, versions
 
-__all__ = ['SCALES', 'evaluate_policy', 'compare', 'tracking', 'claims',
+__all__ = ['SCALES', 'evaluate_policy', 'envelope_arrays', 'envelope_at',
+           'compare', 'tracking', 'nearest_target', 'claims',
     'HEADLINE_VELOCITY', 'TRACKING_TOLERANCE', 'seed_spread',
     'format_comparison', 'format_claims']
 
@@ -106,7 +107,7 @@ def _by_replicate(rows: pd.DataFrame, column: str) -> np.ndarray:
   return rows.sort_values('replicate')[column].to_numpy(np.float64)
 
 
-def _envelope_arrays(envelope_rows: pd.DataFrame, column: str
+def envelope_arrays(envelope_rows: pd.DataFrame, column: str
                      ) -> tuple[np.ndarray, np.ndarray]:
   """(velocity, power), each (replicates, gaits), of the envelope's rows."""
   keys = [c for c in ('omega', 'y', 'amplitude_deg', 'lambda_deg')
@@ -120,7 +121,7 @@ def _envelope_arrays(envelope_rows: pd.DataFrame, column: str
   return wide_v.to_numpy(np.float64), wide_p.to_numpy(np.float64)
 
 
-def _envelope_at(velocity, v, p) -> np.ndarray:
+def envelope_at(velocity, v, p) -> np.ndarray:
   """The envelope curve through gait means at `velocity`, row by row.
 
   Args:
@@ -179,7 +180,7 @@ def compare(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
     raise ValueError(f'scale must be one of {sorted(SCALES)}, got '
                      f'{scale!r}.')
   column = evaluation.reading_column(SCALES[scale])
-  env_v, env_p = _envelope_arrays(envelope_rows, column)
+  env_v, env_p = envelope_arrays(envelope_rows, column)
   out = []
   for target, rows in policy_rows.groupby('target_velocity_mps', sort=True):
     v = _by_replicate(rows, column)
@@ -193,7 +194,7 @@ def compare(policy_rows: pd.DataFrame, envelope_rows: pd.DataFrame,
 
     # Vectorised over resamples: i has shape (..., replicates).
     def envelope(i):
-      return _envelope_at(np.nanmean(v[i], axis=-1),
+      return envelope_at(np.nanmean(v[i], axis=-1),
                           np.nanmean(env_v[i], axis=-2),
                           np.nanmean(env_p[i], axis=-2))
 
@@ -236,7 +237,7 @@ def tracking(comparison: pd.DataFrame,
           'undecided': int(len(comparison) - holds - fails)}
 
 
-def _at(comparison: pd.DataFrame, velocity: float) -> pd.Series:
+def nearest_target(comparison: pd.DataFrame, velocity: float) -> pd.Series:
   """The target where the policy's mean velocity, in the table's scale,
   is nearest `velocity`: on the paper's scale a policy trained on true
   velocity runs at 0.15 m/s of the authors' reading at another v_t."""
@@ -268,7 +269,7 @@ def claims(comparisons: Mapping[str, pd.DataFrame],
         'holds': int(counts.get(intervals.HOLDS, 0)),
         'fails': int(counts.get(intervals.FAILS, 0)),
         'undecided': int(counts.get(intervals.UNDECIDED, 0))})
-    at = _at(table, HEADLINE_VELOCITY)
+    at = nearest_target(table, HEADLINE_VELOCITY)
     saving = intervals.Interval(at['saving_pct'], at['saving_pct_ci_low'],
                                 at['saving_pct_ci_high'], at['replicates'])
     rows.append({
@@ -300,7 +301,7 @@ def seed_spread(comparisons: Mapping[str, pd.DataFrame],
   and the spread across seeds (rows 'mean' and 'range' at the end)."""
   rows = []
   for name, table in comparisons.items():
-    at = _at(table, velocity)
+    at = nearest_target(table, velocity)
     rows.append({'policy': name, 'saving_pct': at['saving_pct'],
                  'saving_pct_ci_low': at['saving_pct_ci_low'],
                  'saving_pct_ci_high': at['saving_pct_ci_high'],
