@@ -22,9 +22,12 @@ protocol's perturbation, on selection seeds: common random numbers rank
 candidates by the gait, not by the draw) as N = population x K copies of
 one vector env. The search starts from the shipped replicated envelope's
 gait nearest v_t, so it begins at the gait-equation baseline. The best
-feasible candidate (by its selection-seed figures) is then reported on the
-protocol's fresh report replicates (`protocol.replicates.REPORT`): the
-search's own figures carry its winner's curse, the report's do not.
+feasible candidates (by their selection-seed figures; `confirm` of them)
+run again on fresh confirmation episodes, and the best still feasible
+there is reported on the protocol's fresh report replicates
+(`protocol.replicates.REPORT`): the search's own figures carry its
+winner's curse, the confirmation's much less (a few candidates, not
+hundreds) and the report's none.
 
 On a Ray cluster (`run(..., executor='ray')`, `--executor ray`) each
 generation's candidates are split over the cluster's CPUs; a candidate's
@@ -63,6 +66,9 @@ RESULT = 'result.json'
 REPORT_ROWS = 'report_rows.csv'
 PENALTY_W_PER_MPS = 1e4  # rho; see the module doc.
 DIVERGED = 1e6  # f of a candidate whose episode diverged, W.
+# First seed of the confirmation episodes: apart from the report's (0-7)
+# and the search's (SELECTION_SEED on) for any K below 1000.
+CONFIRMATION_SEED = 2 * replicates.SELECTION_SEED
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +86,14 @@ class WaveSearchConfig:
     steps, skip: The protocol's episode length and discarded steps.
     seed: CMA-ES's seed (its own RNG; the episodes are seeded by the
       replicates).
+    confirm: The best feasible candidates (fewest watts in the search)
+      run again on `replicates` fresh confirmation episodes
+      (`CONFIRMATION_SEED` on), and the report's gait is the best of them
+      still feasible there. 0: the search's own best feasible candidate.
+      Why: the least power among hundreds of noisy candidates at the
+      constraint's edge is biased to the slowest, which then misses the
+      tolerance on fresh episodes (a 2026-12-24 run without it reported
+      0.136 m/s for v_t 0.15).
     nthread: Physics threads of the vector env.
   """
   target_velocity: float
@@ -92,12 +106,14 @@ class WaveSearchConfig:
   steps: int = evaluation.EPISODE_STEPS
   skip: int = evaluation.SKIP_STEPS
   seed: int = 0
+  confirm: int = 10
   nthread: int = 2
 
   def __post_init__(self):
     wave_gait.check_harmonics(self.harmonics)
     for name, low in (('population', 2), ('generations', 1),
-                      ('replicates', 1), ('nthread', 1), ('seed', 0)):
+                      ('replicates', 1), ('nthread', 1), ('seed', 0),
+                      ('confirm', 0)):
       value = getattr(self, name)
       if (isinstance(value, bool) or not isinstance(value, (int, np.integer))
           or value < low):
@@ -123,6 +139,10 @@ class WaveSearchConfig:
     return replicates.Replicates(k=self.replicates,
                                  first_seed=replicates.SELECTION_SEED)
 
+  def confirmation(self) -> replicates.Replicates:
+    return replicates.Replicates(k=self.replicates,
+                                 first_seed=CONFIRMATION_SEED)
+
 
 def penalised(velocity, power, target: float, tolerance: float,
               diverged=False) -> np.ndarray:
@@ -134,19 +154,25 @@ def penalised(velocity, power, target: float, tolerance: float,
   return np.where(bad, DIVERGED, f)
 
 
-def evaluate_candidates(vectors: np.ndarray, config: WaveSearchConfig
+def evaluate_candidates(vectors: np.ndarray, config: WaveSearchConfig,
+                        episodes: replicates.Replicates | None = None
                         ) -> dict[str, np.ndarray]:
   """Each candidate's mean true velocity and power over its K episodes.
 
   All candidates x replicates step together as one vector env; the
   figures are the protocol's (means over the steps after `skip`).
 
+  Args:
+    vectors: The candidates, (candidates, parameters).
+    config: The search.
+    episodes: The replicate episodes (default: the search's selection).
+
   Returns:
     {'velocity', 'power', 'diverged'}, each (candidates,).
   """
   vectors = np.asarray(vectors, dtype=np.float64)
-  n, k = len(vectors), config.replicates
-  selection = config.selection()
+  selection = config.selection() if episodes is None else episodes
+  n, k = len(vectors), selection.k
   seeds = [s for _ in range(n) for s in selection.seeds]
   task_kwargs = selection.task_kwargs(
       {'target_velocity': config.target_velocity,
@@ -333,6 +359,32 @@ def _generation(es, box: _Box, config: WaveSearchConfig, evaluate,
           f'm/s', flush=True)
 
 
+def _confirm(config: WaveSearchConfig, box: _Box, unit: np.ndarray,
+             power: np.ndarray, feasible: np.ndarray) -> tuple[int, dict]:
+  """The `config.confirm` best feasible candidates on the confirmation
+  episodes; returns (the pick's index into the log's candidates, what was
+  confirmed). The pick is the least power among those still feasible
+  there, else the least penalised."""
+  ranked = np.flatnonzero(feasible)[np.argsort(power[feasible],
+                                               kind='stable')]
+  top = ranked[:config.confirm]
+  figures = evaluate_candidates(box.from_unit(unit[top]), config,
+                                config.confirmation())
+  f = penalised(figures['velocity'], figures['power'],
+                config.target_velocity, config.tolerance_mps,
+                figures['diverged'])
+  ok = np.abs(figures['velocity'] - config.target_velocity) <= (
+      config.tolerance_mps)
+  best = (np.flatnonzero(ok)[np.argmin(figures['power'][ok])] if ok.any()
+          else int(np.argmin(f)))
+  return int(top[best]), {
+      'candidates': top.tolist(), 'replicates':
+      config.confirmation().as_dict(),
+      'velocity_mps': figures['velocity'].tolist(),
+      'power_w': figures['power'].tolist(),
+      'feasible': ok.tolist(), 'picked': int(best)}
+
+
 def _report(out_dir: str, config: WaveSearchConfig, box: _Box,
             log: Sequence[dict]) -> dict:
   """The best feasible candidate, reported on fresh replicates."""
@@ -343,6 +395,9 @@ def _report(out_dir: str, config: WaveSearchConfig, box: _Box,
   feasible = np.abs(velocity - config.target_velocity) <= config.tolerance_mps
   pick = (np.flatnonzero(feasible)[np.argmin(power[feasible])]
           if feasible.any() else int(np.argmin(f)))
+  confirmation = None
+  if config.confirm and feasible.any():
+    pick, confirmation = _confirm(config, box, unit, power, feasible)
   vector = box.from_unit(unit[pick])
   controller = controllers.wave_controller(config.harmonics, vector)
   results = replicates.evaluate(controller.make(), config.target_velocity,
@@ -360,6 +415,7 @@ def _report(out_dir: str, config: WaveSearchConfig, box: _Box,
           rows[name].to_numpy(float)) for name in (
               'velocity_mps', 'authors_velocity_mps', 'power_w',
               'p_over_floor')},
+      'confirmation': confirmation,
       'report_replicates': replicates.REPORT.as_dict(),
       'config': config.settings()}
   fileio.write_json(os.path.join(out_dir, RESULT), summary)

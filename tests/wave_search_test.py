@@ -79,6 +79,31 @@ def test_killed_mid_generation_resumes_to_the_same_result(uninterrupted,
     assert json.load(a) == json.load(b)
 
 
+def test_the_report_confirms_the_best_candidates_on_fresh_episodes(
+    tmp_path):
+  # A wide tolerance: every candidate is feasible, the best 4 confirmed.
+  config = wave_search.WaveSearchConfig(**{**TINY, 'tolerance_mps': 1.0,
+                                           'confirm': 4})
+  result = wave_search.run(str(tmp_path / 'c'), config, progress=False)
+  confirmation = result['confirmation']
+  assert confirmation['replicates']['first_seed'] == (
+      wave_search.CONFIRMATION_SEED)
+  assert set(config.confirmation().seeds).isdisjoint(
+      config.selection().seeds + replicates.REPORT.seeds)
+  # The 4 least-power candidates of the search, in that order.
+  with open(tmp_path / 'c' / wave_search.LOG) as f:
+    power = np.concatenate([g['power'] for g in json.load(f)])
+  assert confirmation['candidates'] == np.argsort(power, kind='stable')[
+      :4].tolist()
+  # The pick: the least power on the confirmation episodes (all feasible).
+  picked = confirmation['picked']
+  assert confirmation['power_w'][picked] == min(confirmation['power_w'])
+  unconfirmed = wave_search.run(str(tmp_path / 'u'), dataclasses.replace(
+      config, confirm=0), progress=False)
+  assert unconfirmed['confirmation'] is None
+  assert unconfirmed['search']['power_w'] == power.min()
+
+
 def test_candidates_in_chunks_have_the_figures_of_one_batch():
   # What the Ray executor relies on: a candidate's copies are its own.
   config = wave_search.WaveSearchConfig(**TINY)
@@ -145,6 +170,7 @@ def test_other_settings_are_refused(tmp_path):
     ('tolerance_mps', float('nan'), 'tolerance_mps must be a finite'),
     ('target_velocity', -0.1, 'target_velocity must be a finite number'),
     ('sigma0', float('inf'), 'sigma0 must be a finite number'),
+    ('confirm', -1, 'confirm must be an integer >= 0'),
 ])
 def test_bad_config_is_named(field, value, message):
   with pytest.raises(ValueError, match=message):

@@ -46,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       default=fields['skip'])
   parser.add_argument('--seed', type=arguments.non_negative_int,
                       default=fields['seed'])
+  parser.add_argument('--confirm', type=arguments.non_negative_int,
+                      default=fields['confirm'],
+                      help='best feasible candidates run again on fresh '
+                           'confirmation episodes before the report (0: '
+                           'none; default %(default)s)')
   parser.add_argument('--threads', type=arguments.positive_int,
                       default=fields['nthread'],
                       help='physics threads (default %(default)s)')
@@ -66,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
       population=args.population, generations=args.generations,
       replicates=args.replicates, sigma0=args.sigma0,
       tolerance_mps=args.tolerance, steps=args.steps, skip=args.skip,
-      seed=args.seed, nthread=args.threads)
+      seed=args.seed, confirm=args.confirm, nthread=args.threads)
   result = wave_search.run(args.out, config, progress=not args.quiet,
                            executor=args.executor, address=args.address)
   if result is None:
