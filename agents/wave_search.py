@@ -317,7 +317,7 @@ def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
     log = fileio.read_json(log_path) if os.path.exists(log_path) else []
     es = _strategy(config, box.to_unit(start_vector(config)))
     _replay(es, log)
-    started, new = time.perf_counter(), 0
+    started_at, started, new = search.utc_now(), time.perf_counter(), 0
     evaluate = _Candidates(config, executor, address)
     try:
       while len(log) < config.generations and (
@@ -327,7 +327,7 @@ def run(out_dir: str, config: WaveSearchConfig, progress: bool = True,
     finally:
       evaluate.close()
     search.check_claimed(out_dir)
-    search.log_run(out_dir, {'started': search.utc_now(),
+    search.log_run(out_dir, {'started': started_at,
                              'wall_s': time.perf_counter() - started,
                              'generations': new, 'executor': executor,
                              'load_average_at_end': list(os.getloadavg())})
