@@ -43,7 +43,7 @@ from matplotlib.figure import Figure
 from snake_suite.agents import search
 from snake_suite.experiments import replicated, shipped_envelope
 from snake_suite.protocol import evaluation, intervals, replicates, tables
-from snake_suite.utils import fileio
+from snake_suite.utils import fileio, versions
 from snake_suite.visualisation import figures
 
 __all__ = ['TARGETS', 'FAMILIES', 'Controller', 'frontier_table', 'best',
@@ -365,11 +365,15 @@ def ship_wave(run_dirs: Sequence[str | pathlib.Path], folder) -> list[str]:
     runs[f"{result['config']['target_velocity']:.2f}"] = {
         'spec': result['spec'], 'search': result['search'],
         'feasible_in_search': result['feasible_in_search'],
+        'confirmation': result.get('confirmation'),
+        'report': result['report'],
         'config': result['config'], 'sessions': sessions,
         'wall_s': sum(s['wall_s'] for s in sessions)}
   folder = pathlib.Path(folder)
   tables.write_table(pd.concat(rows, ignore_index=True), folder / WAVE_ROWS)
-  fileio.write_json(folder / WAVE_RUNS, runs)
+  # Shipped from the machine that ran them: its versions are theirs.
+  fileio.write_json(folder / WAVE_RUNS, {'runs': runs,
+                                         'versions': versions.environment()})
   return [WAVE_ROWS, WAVE_RUNS]
 
 
