@@ -122,9 +122,15 @@ def test_the_shipped_rows_pair_with_the_shipped_envelope():
   controllers, _ = frontier.shipped_controllers()
   k = int(shipped_envelope.envelope_rows('true')['replicate'].nunique())
   for c in controllers:
-    for target in frontier.TARGETS:
+    # The policies are evaluated at all 46 targets; a wave search runs at
+    # one (the shipped ones at some of the five).
+    targets = (frontier.TARGETS if c.family != 'wave' else
+               sorted(set(c.rows['target_velocity_mps'])))
+    assert targets
+    for target in targets:
       rows = c.at(target)
       assert rows is not None and len(rows) == k, (c.name, target)
+      assert rows['replicate'].tolist() == list(range(k))
 
 
 def _comparison(name, ratio_true, ratio_paper, below_true=46, tracking=0.005):
