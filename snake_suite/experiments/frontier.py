@@ -299,16 +299,20 @@ def figure(table: pd.DataFrame) -> Figure:
     offset = offsets[name]
     rows = table[table['controller'] == name]
     family = rows['family'].iloc[0]
-    y = rows['p_over_floor']
-    ax.errorbar(rows['target_velocity_mps'] + offset, y,
-                yerr=[y - rows['p_over_floor_ci_low'],
-                      rows['p_over_floor_ci_high'] - y],
-                fmt='o' if family != 'envelope' else 's-',
-                color=COLOURS[family], ms=4, capsize=2, lw=0.8,
-                mfc='none' if (rows['tracking'] == 'fails').any() and
-                family != 'envelope' else COLOURS[family],
-                label=None if family in labelled else FAMILIES[family])
-    labelled.add(family)
+    off = rows['tracking'] == intervals.FAILS
+    # Filled where it tracks (or is undecided), hollow where it misses.
+    for part, hollow in ((rows[~off], False), (rows[off], True)):
+      if not len(part):
+        continue
+      y = part['p_over_floor']
+      ax.errorbar(part['target_velocity_mps'] + offset, y,
+                  yerr=[y - part['p_over_floor_ci_low'],
+                        part['p_over_floor_ci_high'] - y],
+                  fmt='s-' if family == 'envelope' else 'o',
+                  color=COLOURS[family], ms=4, capsize=2, lw=0.8,
+                  mfc='none' if hollow else COLOURS[family],
+                  label=None if family in labelled else FAMILIES[family])
+      labelled.add(family)
   ax.axhline(1.0, color='k', lw=0.8, ls='--', label='power floor')
   ax.set_xlabel('target velocity v_t (m/s, true velocity)')
   ax.set_ylabel('P / P_floor at the speed run')
