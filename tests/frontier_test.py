@@ -84,8 +84,13 @@ def test_a_controller_missing_a_target_is_left_out_there_only():
       'envelope', 'wave'}
   assert set(table[table['target_velocity_mps'] == 0.10]['controller']) == {
       'envelope', 'ppo_a'}
-  markdown = frontier.format_table(table, frontier.best(table, cs))
+  winners = frontier.best(table, cs)
+  markdown = frontier.format_table(table, winners)
   assert '| 0.10 | ppo_a |' in markdown
+  summary = frontier.format_summary(table, winners).splitlines()
+  assert summary[0] == ('| v_t (m/s) | P_floor (W) | envelope | wave | ppo_a '
+                        '| best |')
+  assert summary[2] == '| 0.10 | 10.00 | 3.00 | — | 2.50 | ppo_a, 25.00 W |'
 
 
 def test_bad_input_is_named():

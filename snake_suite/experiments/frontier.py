@@ -49,7 +49,7 @@ from snake_suite.visualisation import figures
 __all__ = ['TARGETS', 'FAMILIES', 'Controller', 'frontier_table', 'best',
            'format_table', 'figure', 'shipped_controllers', 'ship_wave',
            'load_controllers', 'write_report', 'goals', 'shipped_goals',
-           'format_goals', 'WAVE_ROWS', 'TABLE']
+           'format_goals', 'format_summary', 'WAVE_ROWS', 'TABLE']
 
 # The issue's five targets (m/s, true velocity): the paper's schedule.
 TARGETS = (0.05, 0.10, 0.15, 0.20, 0.25)
@@ -439,7 +439,8 @@ def write_report(out_dir, controllers: Sequence[Controller],
   out.mkdir(parents=True, exist_ok=True)
   tables.write_table(table, out / TABLE)
   tables.write_table(winners, out / 'frontier_best.csv')
-  text = format_table(table, winners)
+  text = (format_summary(table, winners) + '\n\n' +
+          format_table(table, winners))
   learned = shipped_goals()
   if len(learned):
     tables.write_table(learned, out / 'frontier_goals.csv')
@@ -523,4 +524,35 @@ def format_goals(table: pd.DataFrame) -> str:
                  f"{counts} | {r['tracks']} of {r['targets']} (worst "
                  f"{r['worst_tracking_error']:.4f} m/s) | "
                  f"{'met' if r['meets_goals'] else 'not met'} |")
+  return '\n'.join(lines)
+
+
+_MARKS = {intervals.HOLDS: '', intervals.UNDECIDED: ' ?',
+          intervals.FAILS: ' ✗'}
+
+
+def format_summary(table: pd.DataFrame, winners: pd.DataFrame) -> str:
+  """Markdown, one row per target: P / P_floor of every controller (its
+  95 % interval in `format_table`), marked ' ?' where its tracking is
+  undecided and ' ✗' where it misses the tolerance, and the best."""
+  order = list(FAMILIES)
+  families = dict(zip(table['controller'], table['family']))
+  names = sorted(dict.fromkeys(table['controller']),
+                 key=lambda n: order.index(families[n]))  # stable.
+  lines = ['| v_t (m/s) | P_floor (W) | ' + ' | '.join(names) + ' | best |',
+           '|---' * (len(names) + 3) + '|']
+  by = table.set_index(['target_velocity_mps', 'controller'])
+  for _, w in winners.iterrows():
+    target = w['target_velocity_mps']
+    cells = []
+    for name in names:
+      if (target, name) not in by.index:
+        cells.append('—')
+        continue
+      r = by.loc[(target, name)]
+      cells.append(f"{r['p_over_floor']:.2f}{_MARKS[r['tracking']]}")
+    floor = by.loc[(target, 'envelope'), 'floor_at_target_w']
+    decided = '' if w['decided'] else f" (not excluded: {w['not_excluded']})"
+    lines.append(f'| {target:.2f} | {floor:.2f} | ' + ' | '.join(cells) +
+                 f" | {w['best']}, {w['power']:.2f} W{decided} |")
   return '\n'.join(lines)
