@@ -222,14 +222,16 @@ class _Candidates:
   def __init__(self, config: WaveSearchConfig, executor: str,
                address: str | None):
     self._config = config
-    self._ray = (search.RayExecutor(dataclasses.asdict(config), address,
-                                    num_cpus=config.nthread,
-                                    function=evaluate_chunk)
-                 if executor == 'ray' else None)
+    self._executor, self._address = executor, address
+    self._ray = None  # connected at the first generation, if any is left.
 
   def __call__(self, vectors: np.ndarray) -> dict[str, np.ndarray]:
-    if self._ray is None:
+    if self._executor != 'ray':
       return evaluate_candidates(vectors, self._config)
+    if self._ray is None:
+      self._ray = search.RayExecutor(
+          dataclasses.asdict(self._config), self._address,
+          num_cpus=self._config.nthread, function=evaluate_chunk)
     n = min(len(vectors), self._ray.parallelism)
     bounds = np.linspace(0, len(vectors), n + 1).astype(int)
     done = dict(self._ray.map([vectors[a:b] for a, b in
