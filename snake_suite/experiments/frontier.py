@@ -241,11 +241,10 @@ def best(table: pd.DataFrame, controllers: Sequence[Controller]
 
 
 def _ci(row, name: str, digits: int) -> str:
-  estimate = row[name]
-  if not np.isfinite(estimate):
-    return 'n/a'
-  low, high = row[f'{name}_ci_low'], row[f'{name}_ci_high']
-  return f'{estimate:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]'
+  """'estimate [low, high]' of a table row's figure (`Interval.format`)."""
+  return intervals.Interval(row[name], row[f'{name}_ci_low'],
+                            row[f'{name}_ci_high'],
+                            int(row['replicates'])).format(digits)
 
 
 def format_table(table: pd.DataFrame, winners: pd.DataFrame) -> str:
