@@ -429,6 +429,24 @@ class Core:
       state.step[i] = env.task.step_count
     return state
 
+  def resync(self, state: State) -> State:
+    """`state` with where each copy starts read again from its physics and
+    task: the positions, and the step count (`task.step_count`).
+
+    For copies `over` environments that a caller may have moved between
+    steps, as a dm_env user may (set a pose after `reset`, restore a
+    checkpoint): the next `step` then starts where the physics stands, as
+    the task's own step would. Cheap (three reads per copy); the
+    observation is left as it was.
+    """
+    if self._envs is None:
+      raise ValueError('resync reads environments; replicas have none.')
+    positions = {key: value.copy() for key, value in state.positions.items()}
+    for i in range(self._n):
+      self._read_positions(i, positions)
+    step = np.array([env.task.step_count for env in self._envs], np.int64)
+    return dataclasses.replace(state, positions=positions, step=step)
+
   def _rebind(self, i: int) -> None:
     """Takes copy i's MjModel and MjData again (composer may recompile at a
     reset) and its episode's constants."""

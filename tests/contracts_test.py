@@ -1,10 +1,11 @@
 """SnakeEnvironment keeps composer.Environment's contracts.
 
-Its `step` runs the substeps in one fast loop; these tests pin that it
-still honours every composer argument (time_limit,
-raise_exception_on_physics_error), runs composer's own loop whenever a
-substep hook would otherwise be skipped, gives composer's trajectory, and
-names the time at which MuJoCo flagged a diverging simulation.
+Its `step` runs on the suite's core at N = 1 (the velocity tasks), in a
+fast substep loop (a task the core does not step), or in composer's own
+loop (a substep hook to run); these tests pin that each honours every
+composer argument (time_limit, raise_exception_on_physics_error), that the
+first two give composer's trajectory, and that each names the time at
+which MuJoCo flagged a diverging simulation.
 """
 
 import logging
@@ -37,6 +38,35 @@ def _use_composer_loop(env):
   assert not env.uses_fast_loop
 
 
+class _OffCoreTask(snake.TrackVelocity):
+  """The velocity task, undeclared for the core: the fast loop steps it."""
+
+
+LOOPS = ['core', 'fast', 'composer']
+
+
+def _load_loop(loop, task_kwargs=None, **environment_kwargs):
+  """A fresh environment whose episodes step in `loop` (checked on a twin
+  at a reset, so that the returned one has not started an episode)."""
+
+  def build():
+    if loop == 'fast':
+      env = snake.make_environment(_OffCoreTask, random=0,
+                                   environment_kwargs=environment_kwargs,
+                                   task_kwargs=task_kwargs)
+    else:
+      env = _load(task_kwargs, **environment_kwargs)
+    if loop == 'composer':
+      _use_composer_loop(env)
+    return env
+
+  twin = build()
+  twin.reset()
+  assert twin.steps_on_core == (loop == 'core'), twin.core_unsupported
+  assert twin.uses_fast_loop == (loop != 'composer')
+  return build()
+
+
 def _actions(n, seed=0):
   return np.random.default_rng(seed).uniform(-1.5, 1.5, (n, 8))
 
@@ -63,17 +93,13 @@ def _rollout(env, actions, step=None):
   return np.array(records), types
 
 
-@pytest.mark.parametrize('loop', ['fast', 'composer'])
+@pytest.mark.parametrize('loop', LOOPS)
 @pytest.mark.parametrize('time_limit,steps', [(1.0, 20), (0.05, 1),
                                               (0.51, 11)])
 def test_time_limit_ends_the_episode_after_its_steps(loop, time_limit, steps):
   # 1 s is 80 substeps of 12.5 ms, which add up to 0.9999999999999984 s:
   # composer's own comparison would run a 21st step.
-  env = _load({'episode_steps': 1000}, time_limit=time_limit)
-  if loop == 'composer':
-    _use_composer_loop(env)
-  else:
-    assert env.uses_fast_loop
+  env = _load_loop(loop, {'episode_steps': 1000}, time_limit=time_limit)
   env.reset()
   for k in range(steps):
     timestep = env.step(np.zeros(8))
@@ -86,18 +112,45 @@ def test_time_limit_ends_the_episode_after_its_steps(loop, time_limit, steps):
   assert env.step(np.zeros(8)).last()
 
 
-def test_fast_loop_gives_composers_trajectory():
+@pytest.mark.parametrize('loop', ['core', 'fast'])
+def test_our_steps_give_composers_trajectory(loop):
   actions = _actions(30)
-  fast, composer_env = _load({'episode_steps': 30}), _load(
-      {'episode_steps': 30})
-  assert fast.uses_fast_loop
-  ours, our_types = _rollout(fast, actions)
+  ours_env = _load_loop(loop, {'episode_steps': 30})
+  composer_env = _load({'episode_steps': 30})
+  ours, our_types = _rollout(ours_env, actions)
   stock, stock_types = _rollout(composer_env, actions,
                                 step=composer.Environment.step)
   np.testing.assert_array_equal(ours, stock)
   assert our_types == stock_types
   assert our_types[-1] == dm_env.StepType.LAST
   assert np.ptp(ours[:, 0]) > 0.1  # the joints do move.
+
+
+@pytest.mark.parametrize('loop', ['core', 'fast'])
+def test_a_pose_set_between_steps_is_where_the_next_step_starts(loop):
+  """A dm_env user may move the physics between steps (a pose after reset,
+  a restored state): every loop starts its next step from there, as
+  composer's does, figures and step count included."""
+  actions = _actions(8)
+
+  def rollout(env, step, poses=(0, 4)):
+    env.reset()
+    rows = []
+    for k, action in enumerate(actions):
+      if k in poses:
+        with env.physics.reset_context():
+          env.physics.bind(env.task.snake.joints).qpos = 0.3 * (-1) ** k
+      rows.append(np.append(_record(env, step(env, action)),
+                            env.task.step_count))
+    return np.array(rows)
+
+  ours = rollout(_load_loop(loop, {'episode_steps': 30}), type(_load()).step)
+  stock = rollout(_load({'episode_steps': 30}), composer.Environment.step)
+  np.testing.assert_array_equal(ours, stock)
+  assert ours[-1, -1] == len(actions)
+  unmoved = rollout(_load({'episode_steps': 30}), composer.Environment.step,
+                    poses=())
+  assert not np.array_equal(ours[:, :-1], unmoved[:, :-1])
 
 
 ROBUSTNESS = {
@@ -110,14 +163,14 @@ ROBUSTNESS = {
                        {'joint': 6, 'mode': 'weak', 'fraction': 0.5}]}
 
 
-def test_fast_loop_gives_composers_trajectory_with_robustness_options():
-  """Damage that sets in mid-episode, draws and a perturbed start: both
-  loops apply them alike, over two episodes."""
+@pytest.mark.parametrize('loop', ['core', 'fast'])
+def test_our_steps_give_composers_trajectory_with_robustness_options(loop):
+  """Damage that sets in mid-episode, draws and a perturbed start: every
+  loop applies them alike, over two episodes."""
   actions = _actions(30)
   options = {'episode_steps': 15, **ROBUSTNESS}
-  fast, composer_env = _load(options), _load(options)
-  assert fast.uses_fast_loop
-  ours, _ = _rollout(fast, actions)
+  ours_env, composer_env = _load_loop(loop, options), _load(options)
+  ours, _ = _rollout(ours_env, actions)
   stock, _ = _rollout(composer_env, actions, step=composer.Environment.step)
   np.testing.assert_array_equal(ours, stock)
   plain, _ = _rollout(_load({'episode_steps': 15}), actions)
@@ -206,11 +259,9 @@ def _diverge(env):
   env.physics.data.qvel[:] = np.nan
 
 
-@pytest.mark.parametrize('loop', ['fast', 'composer'])
+@pytest.mark.parametrize('loop', LOOPS)
 def test_a_diverged_step_raises_by_default(loop):
-  env = _load()
-  if loop == 'composer':
-    _use_composer_loop(env)
+  env = _load_loop(loop)
   _diverge(env)
   with pytest.raises(snake.SimulationDivergedError, match='diverged') as info:
     env.step(np.zeros(8))
@@ -218,11 +269,9 @@ def test_a_diverged_step_raises_by_default(loop):
   assert env.step(np.zeros(8)).first()
 
 
-@pytest.mark.parametrize('loop', ['fast', 'composer'])
+@pytest.mark.parametrize('loop', LOOPS)
 def test_a_diverged_step_ends_the_episode_if_asked(loop, caplog):
-  env = _load(raise_exception_on_physics_error=False)
-  if loop == 'composer':
-    _use_composer_loop(env)
+  env = _load_loop(loop, raise_exception_on_physics_error=False)
   _diverge(env)
   with caplog.at_level(logging.WARNING):
     timestep = env.step(np.zeros(8))
@@ -242,7 +291,7 @@ def _mujoco_time(caplog) -> str:
   return times[0]
 
 
-@pytest.mark.parametrize('loop', ['fast', 'composer'])
+@pytest.mark.parametrize('loop', LOOPS)
 @pytest.mark.parametrize('servo_kp', [None, 1e3, 3e3, 3e4, 1e5])
 def test_divergence_names_the_time_mujoco_flagged(loop, servo_kp, caplog):
   """MuJoCo resets the state when it flags it: the error must not read the
@@ -251,9 +300,8 @@ def test_divergence_names_the_time_mujoco_flagged(loop, servo_kp, caplog):
   The stiff servos diverge at different substeps of their first few steps;
   servo_kp=None puts NaN into the velocities at t = 2 s.
   """
-  env = _load(None if servo_kp is None else {**STIFF, 'servo_kp': servo_kp})
-  if loop == 'composer':
-    _use_composer_loop(env)
+  env = _load_loop(loop, None if servo_kp is None
+                   else {**STIFF, 'servo_kp': servo_kp})
   with caplog.at_level(logging.WARNING):
     with pytest.raises(snake.SimulationDivergedError) as info:
       if servo_kp is None:

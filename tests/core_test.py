@@ -91,13 +91,13 @@ def test_unsupported_names_the_reason():
     core.Core.over([env, undeclared])
 
 
-def test_tracking_tasks_are_refused_in_mode_batched_and_split_in_auto():
+def test_tracking_tasks_are_refused_in_mode_batched_and_step_in_auto():
   name = 'follow_line'
   kwargs = {'episode_steps': EPISODE}
   with pytest.raises(ValueError, match='core cannot step'):
     vector.make('snake', name, 2, task_kwargs=kwargs, mode='batched')
   with vector.make('snake', name, 2, task_kwargs=kwargs) as venv:
-    assert venv.mode == 'split' and not venv.batched
+    assert venv.mode == 'step' and not venv.batched
   with vector.make('snake', 'track_velocity', 2, task_kwargs=kwargs) as venv:
     assert venv.mode == 'batched' and venv.batched
 

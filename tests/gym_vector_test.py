@@ -216,7 +216,7 @@ def test_step_before_reset_and_after_close_raise():
     envs.reset()
 
 
-@pytest.mark.parametrize('mode', ['batched', 'split'])
+@pytest.mark.parametrize('mode', ['batched', 'step'])
 def test_next_step_equals_sync_vector_env_next_step(mode):
   """NEXT_STEP: the step after an end returns the first observation with
   reward 0, ignoring its action, exactly as SyncVectorEnv over SnakeGymEnv."""

@@ -53,12 +53,12 @@ def test_authors_reading_is_their_loop_exactly():
 
 def test_composer_substep_loop_reads_the_same():
   """composer's own substep loop (taken when another substep hook runs)
-  gives the readings the fast loop gives."""
+  gives the readings the core gives."""
   fast = evaluation.make_environment(steps=STEPS)
   slow = evaluation.make_environment(steps=STEPS)
   slow.add_extra_hook('after_substep', lambda physics, random_state: None)
-  assert fast.uses_fast_loop and not slow.uses_fast_loop
   timesteps = [fast.reset(), slow.reset()]
+  assert fast.steps_on_core and not slow.uses_fast_loop
   for _ in range(STEPS):
     action = GAIT(timesteps[0])
     timesteps = [fast.step(action), slow.step(action)]

@@ -90,9 +90,11 @@ def test_target_stays_ahead_of_a_head_moving_along_the_track(name, head_speed):
 @pytest.mark.parametrize('task', TASKS)
 def test_target_stays_ahead_in_the_environment(task):
   env = _load(task)
-  assert env.uses_fast_loop  # the task has no substep hook of its own.
   policy = steering.fast_steering()
   timestep = env.reset()
+  assert env.uses_fast_loop  # the task has no substep hook of its own.
+  assert not env.steps_on_core  # the core steps the velocity tasks only.
+  assert 'STEPS_ON_CORE' in env.core_unsupported
   track = env.task.track
   arc = env.task.target_arc_length
   while not timestep.last():

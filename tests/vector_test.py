@@ -37,8 +37,7 @@ def _single_trajectory(seed, actions):
 
 
 @pytest.mark.parametrize('mode,nthread', [('batched', 2), ('batched', 1),
-                                          ('split', 2), ('split', 1),
-                                          ('step', 2)])
+                                          ('step', 2), ('step', 1)])
 def test_trajectories_equal_single_envs(mode, nthread):
   steps = 2 * EPISODE + 2  # two episodes and an auto-reset.
   actions = _actions(steps)
@@ -105,9 +104,9 @@ class _TrackVelocityWithHook(snake.TrackVelocity):
     self.seen = True
 
 
-def test_auto_routes_what_the_core_does_not_step_to_split():
+def test_auto_routes_what_the_core_does_not_step_to_mode_step():
   """A subclass that does not declare STEPS_ON_CORE, or a noisy
-  observable: mode 'auto' takes 'split', mode 'batched' is refused."""
+  observable: mode 'auto' takes 'step', mode 'batched' is refused."""
   hooked = [snake.make_environment(_TrackVelocityWithHook, random=i,
                                    task_kwargs=KWARGS) for i in range(2)]
   noisy = [suite.load('snake', 'track_velocity',
@@ -118,7 +117,7 @@ def test_auto_routes_what_the_core_does_not_step_to_split():
       vector.VectorEnv(envs, nthread=2, mode='batched')
     venv = vector.VectorEnv(envs, nthread=2)
     venv.reset()
-    assert not venv.batched and venv.mode == 'split'
+    assert not venv.batched and venv.mode == 'step'
     venv.step(np.zeros((2, 8)))
     venv.close()
   assert hooked[0].task.seen

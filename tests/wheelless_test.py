@@ -148,11 +148,11 @@ def test_bad_model_input_is_named():
     wheelless.TrackVelocityWheelless(snake=robot.Snake())
 
 
-def test_a_gait_moves_it_forward_and_keeps_the_fast_loop():
+def test_a_gait_moves_it_forward_on_the_core():
   env = _env(episode_steps=200)
-  assert env.uses_fast_loop
   policy = gait.GaitEquation.for_env(env, *slithering.VALIDATION_GAIT)
   timestep = env.reset()
+  assert env.steps_on_core, env.core_unsupported
   velocity = []
   while not timestep.last():
     timestep = env.step(policy(timestep))

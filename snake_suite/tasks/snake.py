@@ -956,20 +956,23 @@ _COMPOSER_ARGUMENTS = inspect.signature(composer.Environment.__init__)
 
 
 class SnakeEnvironment(composer.Environment):
-  """composer.Environment with a tight substep loop and a clear error.
+  """composer.Environment whose step runs on the suite's core, with a clear
+  error.
 
   It takes every argument composer.Environment takes, with the same
-  meaning. `step` follows `composer.Environment.step` hook for hook,
-  except that the physics substeps run in `TrackVelocity.run_substeps`
-  instead of one Python round trip through every hook per substep: that
-  round trip was most of the overhead composer adds to raw MuJoCo (docs/benchmarks.md,
-  "Speed"). The fast loop is taken only while it skips nothing: when the
-  task has no substep hook but the power integration `run_substeps` does
-  itself (checked every step), no entity has one and the physics steps as
-  `run_substeps` does, dm_control's legacy step without RK4 (both checked
-  at every reset, when composer memoises entity hooks and compiles the
-  physics), and no extra substep hook was added. Otherwise `step` is
-  composer's own.
+  meaning; composer builds the model and starts each episode (`reset`).
+  Which step runs is decided at each reset:
+    * the core at N = 1 (`steps_on_core`): the velocity tasks with their
+      default observation, stepped by `snake_suite.core`, the vector env's
+      array-first step for one copy (`core.unsupported` names what takes
+      a task off it; `core_unsupported` says so for this episode);
+    * otherwise composer's hooks in composer's order with the substeps in
+      `TrackVelocity.run_substeps` (`uses_fast_loop`: the tracking tasks),
+      where the task has no substep hook but the power integration
+      `run_substeps` does itself, no entity has one, no extra substep hook
+      was added and the physics steps without RK4;
+    * otherwise composer's own `step`.
+  All three give composer's trajectory bit for bit (tests/contracts_test.py).
 
   Two differences from composer, on purpose:
     * A diverged simulation raises `SimulationDivergedError` (a
@@ -997,6 +1000,12 @@ class SnakeEnvironment(composer.Environment):
     arguments.arguments['time_limit'] = float('inf')
     self._extra_substep_hooks = False
     self._fast_loop_possible = False  # until scanned.
+    # The core at N = 1 (`snake_suite.core`), for the episodes it steps:
+    # None where it cannot (`steps_on_core`); its state between steps.
+    self._core = None
+    self._core_state = None
+    self._core_reason = 'no episode has started'
+    self._core_episode_over = False
     super().__init__(*arguments.args[1:], **arguments.kwargs)
     self._fast_loop_supported = all(
         hasattr(self, name) for name in _COMPOSER_STATE)
@@ -1008,8 +1017,22 @@ class SnakeEnvironment(composer.Environment):
     return self._time_limit_s
 
   @property
+  def steps_on_core(self) -> bool:
+    """Whether this episode steps on `snake_suite.core` at N = 1 (the
+    velocity tasks with their default observation; decided at each reset,
+    `core_unsupported` says why not)."""
+    return self._core_state is not None
+
+  @property
+  def core_unsupported(self) -> str | None:
+    """Why this episode does not step on the core (`core.unsupported`);
+    None where it does."""
+    return None if self.steps_on_core else self._core_reason
+
+  @property
   def uses_fast_loop(self) -> bool:
-    """Whether the next `step` runs the substeps in `run_substeps`."""
+    """Whether a step off the core runs the substeps in `run_substeps`
+    (the tracking tasks) rather than composer's per-substep loop."""
     return self._fast_loop_possible and _task_substeps_run_fast(self._task)
 
   @property
@@ -1033,7 +1056,22 @@ class SnakeEnvironment(composer.Environment):
   def reset(self):
     timestep = super().reset()
     self._scan_for_fast_loop()
+    self._start_core_episode()
     return timestep
+
+  def _start_core_episode(self) -> None:
+    """Puts the episode on the core at N = 1 where the core steps it."""
+    # Imported here: `snake_suite.core` is built on this module.
+    from snake_suite import core  # pylint: disable=import-outside-toplevel
+    self._core_episode_over = False
+    self._core_reason = core.unsupported(self)
+    if self._core_reason is not None:
+      self._core = self._core_state = None
+      return
+    if self._core is None:
+      self._core = core.Core.over([self])
+    self._core_state = self._core.observe()
+    self._core_keys = tuple(self.observation_spec())
 
   def _scan_for_fast_loop(self) -> None:
     """What of `uses_fast_loop` holds for the episode, read at each reset.
@@ -1062,39 +1100,26 @@ class SnakeEnvironment(composer.Environment):
 
   def step(self, action):
     """Updates the environment using the action and returns a `TimeStep`."""
+    if self._core_state is not None:
+      return self._core_step(action)
     if not self.uses_fast_loop:
       return self._composer_step(action)
     if self._reset_next_step:
       self._reset_next_step = False
       return self.reset()
-    self.begin_fast_step(action)
+    physics, task = self._physics, self._task
+    self._hooks.before_step(physics, action, self.random_state)
+    updater = self._observation_updater
+    updater.prepare_for_next_control_step()
     diverged = False
     try:
-      self.run_fast_substeps()
+      task.run_substeps(physics, self._n_sub_steps)
     except control.PhysicsError as e:
       if self._raise_on_physics_error:
         self._reset_next_step = True
-        raise _diverged_error(str(e), self._task) from e
+        raise _diverged_error(str(e), task) from e
       logging.warning('%s; the episode ends.', e)
       diverged = True
-    return self.finish_fast_step(diverged)
-
-  # The fast step in three parts, so that `wrappers.vector` can run the
-  # middle one (the physics, GIL released) for many copies in threads.
-
-  def begin_fast_step(self, action) -> None:
-    """Part 1 of a fast step: the task's before_step, in Python."""
-    self._hooks.before_step(self.physics, action, self.random_state)
-    self._observation_updater.prepare_for_next_control_step()
-
-  def run_fast_substeps(self) -> None:
-    """Part 2: the physics substeps (raises control.PhysicsError)."""
-    self._task.run_substeps(self._physics, self._n_sub_steps)
-
-  def finish_fast_step(self, diverged: bool = False) -> dm_env.TimeStep:
-    """Part 3: after_step, reward, discount and the observation."""
-    task, physics = self._task, self.physics
-    updater = self._observation_updater
     # The updater counts physics steps: its schedule needs one call per
     # substep, though only the last one computes observations.
     for _ in range(self._n_sub_steps - 1):
@@ -1113,6 +1138,40 @@ class SnakeEnvironment(composer.Environment):
       return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount,
                              observation)
     return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, observation)
+
+  def _core_step(self, action) -> dm_env.TimeStep:
+    """One step on the core at N = 1: the vector env's step, one copy.
+
+    It starts where the physics and the task stand (`Core.resync`), so a
+    pose set by hand between steps counts as in composer's loop; the task's
+    figures are set from the step's metrics (`TrackVelocity.record_step`).
+    """
+    if self._core_episode_over:
+      return self.reset()
+    task = self._task
+    action = _as_real_action(action, task._n_joints)  # pylint: disable=protected-access
+    state = self._core.step(self._core.resync(self._core_state),
+                            action[None])
+    self._core_state = state
+    metrics = state.metrics
+    task.record_step(state.step[0], metrics['velocity'][0],
+                     metrics['head_progress'][0],
+                     metrics['authors_velocity'][0],
+                     metrics['joint_power'][0], metrics['target_point'][0])
+    error = state.errors[0]
+    if error is not None:
+      self._core_episode_over = True
+      if self._raise_on_physics_error:
+        raise _diverged_error(str(error), task) from error
+      logging.warning('%s; the episode ends.', error)
+    observation = collections.OrderedDict(
+        (key, state.observation[key][0].copy()) for key in self._core_keys)
+    if state.last[0]:
+      self._core_episode_over = True
+      return dm_env.TimeStep(dm_env.StepType.LAST, float(state.reward[0]),
+                             float(state.discount[0]), observation)
+    return dm_env.TimeStep(dm_env.StepType.MID, float(state.reward[0]),
+                           float(state.discount[0]), observation)
 
   def _composer_step(self, action) -> dm_env.TimeStep:
     """composer's stock `step`, with this class's error and time limit."""

@@ -27,12 +27,12 @@ The physical model, and why this one:
   apart it has to lift one side to roll. They are massless, so the modules
   keep the authors' mass and inertia.
 * The contact stays MuJoCo's own: implicit, with the normal force the
-  solver finds at each contact, in the same compiled model the fast substep
-  loop and the batched engine step. A Python force applied every substep
+  solver finds at each contact, in the same compiled model that
+  `snake_suite.core` steps. A Python force applied every substep
   (the other option) would be explicit, so at the authors' 12.5 ms step a
   regularised Coulomb law would need a slip velocity of order mu N dt / m,
-  about 0.1 m/s here, as large as the gait's speed; and it would lose the
-  fast loop.
+  about 0.1 m/s here, as large as the gait's speed; and it would take the
+  task off the core.
 * The friction law is Coulomb's with an elliptic limit: a module sliding at
   an angle theta to its axis feels a force on the ellipse of semi-axes
   mu_f N and mu_t N (measured: on the ellipse within 1 %). Hu et al.'s law

@@ -110,7 +110,7 @@ class SnakeGymVectorEnv(gym.vector.VectorEnv):
     autoreset_mode: `AutoresetMode.NEXT_STEP` (default) or `SAME_STEP`.
     nthread, on_divergence, mode, environment_kwargs: As `vector.make`'s
       ('auto' by default: the core's batched step where it steps the
-      task, 'split' otherwise, with the same results).
+      task, 'step' otherwise, with the same results).
     render_mode: None only (render single copies with `gym_env`).
     **kwargs: More task keyword arguments (how `gymnasium.make_vec` passes
       them), over `task_kwargs`.

@@ -13,26 +13,20 @@ observations are exactly the single environment's: for the same seed and
 actions the copy's trajectory equals a single env's (tests/vector_test.py).
 The speed comes from running the physics of all copies in a
 `concurrent.futures.ThreadPoolExecutor` of `nthread` threads (MuJoCo's
-`mj_step` releases the GIL) and keeping the Python beside it short. Three
-modes, fastest first:
+`mj_step` releases the GIL) and keeping the Python beside it short. Two
+modes:
   'batched': the copies are `snake_suite.core.Core.over(envs)`: one
       array-first step for all of them (action to ctrl, the velocities,
       power, reward and observation over the copy axis), only the
       substeps per copy, in the pool. It steps the tasks that declare
       `STEPS_ON_CORE` with their default observation; for any other, mode
       'batched' is refused with the reason (`core.unsupported`).
-  'split': each copy's step split as `SnakeEnvironment.step` runs it: the
-      task's before_step and composer's observation preparation in Python,
-      copy by copy; the physics substeps (`TrackVelocity.run_substeps`) in
-      the pool; after_step, observation, reward and discount in Python. A
-      copy whose environment does not take its fast loop (a substep hook,
-      RK4; `SnakeEnvironment.uses_fast_loop`) runs its whole `env.step` in
-      the pool instead.
-  'step': each copy's whole `env.step` in the pool (the first version).
-The default, 'auto', is the rule between the first two, fixed when the
-vector env is built: 'batched' where `core.unsupported` accepts every copy,
-'split' otherwise (`VectorEnv.mode` says which was taken). The numbers
-are the same either way. In mode 'batched' the step's figures come from
+  'step': each copy's whole `env.step` in the pool (the tracking tasks,
+      a task with hooks of its own).
+The default, 'auto', is 'batched' where `core.unsupported` accepts every
+copy and 'step' otherwise, fixed when the vector env is built
+(`VectorEnv.mode` says which was taken). The numbers are the same either
+way. In mode 'batched' the step's figures come from
 the core's `State.metrics`; the copies' tasks (`envs[i].task.step_count`,
 `last_velocity`, ...) are brought up to date when `envs` is read.
 `benchmarks/vector_speed.py` compares them with bare `mujoco.rollout`.
@@ -71,8 +65,8 @@ from snake_suite.tasks import snake
 __all__ = ['MODES', 'AUTO', 'INFO_PROPERTIES', 'ON_DIVERGENCE', 'VectorStep', 'VectorDivergedError',
     'VectorEnv', 'make', 'flatten_observations']
 
-MODES = ('batched', 'split', 'step')
-AUTO = 'auto'  # 'batched' where the core steps every copy, else 'split'.
+MODES = ('batched', 'step')
+AUTO = 'auto'  # 'batched' where the core steps every copy, else 'step'.
 # Task properties reported per step in `VectorStep.info`, by info key (in
 # mode 'batched', the core's `State.metrics` of the same names as the keys).
 INFO_PROPERTIES = {'target_velocity': 'target_velocity',
@@ -179,9 +173,8 @@ def make(domain: str, task: str, num_envs: int,
     on_divergence: 'raise' (VectorDivergedError naming the copies) or
       'reset' (the copy's episode ends and it resets).
     mode: 'auto' (default: 'batched' where the core steps the task, else
-      'split'), 'batched' (`core.Core`: the step batched, the physics in
-      threads; ValueError for a task it does not step), 'split' (each
-      copy's Python in turn, the physics in threads) or 'step' (each
+      'step'), 'batched' (`core.Core`: the step batched, the physics in
+      threads; ValueError for a task it does not step) or 'step' (each
       copy's whole `env.step` in threads).
     environment_kwargs: `composer.Environment` arguments of every copy.
 
@@ -236,7 +229,7 @@ class VectorEnv:
     self._on_divergence = on_divergence
     if mode == AUTO:
       mode = 'batched' if all(core.unsupported(env) is None
-                              for env in self._envs) else 'split'
+                              for env in self._envs) else 'step'
     self._mode = mode
     # Mode 'batched': the core, its state, and which copies' tasks have
     # not yet been told of the core's last step (`envs`).
@@ -301,7 +294,7 @@ class VectorEnv:
 
   @property
   def mode(self) -> str:
-    """The mode taken: 'batched', 'split' or 'step' ('auto' resolved)."""
+    """The mode taken: 'batched' or 'step' ('auto' resolved)."""
     return self._mode
 
   @property
@@ -449,7 +442,7 @@ class VectorEnv:
         self._unsynced[:] = False  # the copies' figures mean nothing.
     else:
       final = self._new_obs()
-      reward, discount = self._split_step(actions, errors, final, step_type,
+      reward, discount = self._env_steps(actions, errors, final, step_type,
                                           diverged)
     if diverged.any():
       copies = np.flatnonzero(diverged).tolist()
@@ -503,53 +496,34 @@ class VectorEnv:
     return (f'{error} in an episode with '
             f'{snake.format_parameters(parameters)}')
 
-  def _split_step(self, actions: np.ndarray, errors: list, final: dict,
+  def _env_steps(self, actions: np.ndarray, errors: list, final: dict,
                   step_type: np.ndarray,
                   diverged: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Modes 'split' and 'step': each copy's own step, parts in the pool.
+    """Mode 'step': each copy's own `env.step`, in the pool.
 
     Fills `errors`, `final`, `step_type` and `diverged`; returns (reward,
-    discount).
+    discount). A copy that raised or returned a non-finite observation is
+    reset by the caller (its environment's `reset`).
     """
     n = self._n
     envs = self._envs
     timesteps: list[dm_env.TimeStep | None] = [None] * n
-    if self._mode != 'step':
-      fast = [getattr(env, 'uses_fast_loop', False)
-              and not env._reset_next_step for env in envs]
-    else:
-      fast = [False] * n
-    # (a) before_step, in Python.
-    for i, env in enumerate(envs):
-      if fast[i]:
-        env.begin_fast_step(actions[i])
 
-    # (b) the physics, in threads.
     def run(chunk):
       for i in chunk:
-        env = envs[i]
         try:
-          if fast[i]:
-            env.run_fast_substeps()
-          else:
-            timesteps[i] = env.step(actions[i])
+          timesteps[i] = envs[i].step(actions[i])
         except control.PhysicsError as e:
           errors[i] = e
 
     self._map(run)
-    # (c) after_step, observation and reward, in Python.
     reward, discount = np.zeros(n), np.ones(n)
-    for i, env in enumerate(envs):
+    for i, timestep in enumerate(timesteps):
       if errors[i] is not None:
-        env._reset_next_step = True
         diverged[i] = True
         continue
-      if fast[i]:
-        timesteps[i] = env.finish_fast_step()
-      timestep = timesteps[i]
       if not self._write(final, i, timestep.observation):
         diverged[i] = True
-        env._reset_next_step = True
         errors[i] = ValueError('a non-finite observation')
         continue
       reward[i] = timestep.reward
