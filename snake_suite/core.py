@@ -51,8 +51,8 @@ from dm_control.rl import control
 from snake_suite.physics import kinematics
 from snake_suite.tasks import snake
 
-__all__ = ['OBSERVATION_KEYS', 'METRICS', 'State', 'Layout', 'unsupported',
-           'Core']
+__all__ = ['OBSERVATION_KEYS', 'METRICS', 'State', 'Layout', 'is_raw',
+           'unsupported', 'Core']
 
 # The observation the core computes: the paper's 26 values and the gait's
 # steering input, as `TrackVelocity` observes them (singleton buffers
@@ -145,7 +145,7 @@ class Layout:
                              np.intp))
 
 
-def _plain_observable(obs) -> bool:
+def is_raw(obs) -> bool:
   """Whether an observable is read as is: no noise, delay, aggregation,
   buffering or update interval."""
   return (obs.corruptor is None and obs.aggregator is None
@@ -194,7 +194,7 @@ def unsupported(env) -> str | None:
   if set(enabled) != set(OBSERVATION_KEYS):
     return (f'its observation is {sorted(enabled)}, not the velocity task\'s '
             f'{sorted(OBSERVATION_KEYS)}')
-  noisy = sorted(k for k, obs in enabled.items() if not _plain_observable(obs))
+  noisy = sorted(k for k, obs in enabled.items() if not is_raw(obs))
   if noisy:
     return f'observables {noisy} are not read raw'
   return None

@@ -238,3 +238,32 @@ def test_setup_installs_every_package():
       k.value for k in call.keywords if k.arg == 'packages')))
   found = {module for module, path in MODULES if path.name == '__init__.py'}
   assert found == listed, (found ^ listed)
+
+
+# composer.Environment's private state. Only `SnakeEnvironment`
+# (tasks/snake.py), a composer.Environment itself, runs composer's hooks
+# with it; everything else steps on the core or through `env.step`.
+COMPOSER_PRIVATE = frozenset({'_hooks', '_observation_updater',
+                              '_reset_next_step', '_n_sub_steps'})
+COMPOSER_OWNER = 'snake_suite.tasks.snake'
+
+
+def composer_private_uses(path: pathlib.Path):
+  """(line, attribute) of every read or write of composer's private state."""
+  tree = ast.parse(path.read_text(), str(path))
+  for node in ast.walk(tree):
+    if isinstance(node, ast.Attribute) and node.attr in COMPOSER_PRIVATE:
+      yield node.lineno, node.attr
+
+
+@pytest.mark.parametrize('module,path', [(m, p) for m, p in MODULES
+                                         if m != COMPOSER_OWNER])
+def test_no_module_but_the_environment_touches_composers_state(module, path):
+  uses = list(composer_private_uses(path))
+  assert not uses, f'{module} uses composer private state at {uses}'
+
+
+def test_the_composer_state_check_sees_a_use(tmp_path):
+  path = tmp_path / 'resume.py'
+  path.write_text('def f(env):\n  env._hooks._episode_step_count = 0\n')
+  assert list(composer_private_uses(path)) == [(2, '_hooks')]

@@ -34,7 +34,6 @@ This module does not import torch: workers start fast and stay small.
 from __future__ import annotations
 
 import ast
-import collections
 import contextlib
 import dataclasses
 import multiprocessing as mp
@@ -44,9 +43,8 @@ from typing import Any, Iterator, NamedTuple, Sequence
 
 import mujoco
 import numpy as np
-from dm_control.composer.observation import obs_buffer
 
-from snake_suite import suite
+from snake_suite import core, suite
 from snake_suite.tasks import snake
 from snake_suite.wrappers import vector
 
@@ -185,49 +183,6 @@ def _set_random_state(rng: np.random.RandomState,
                  float(state['cached_gaussian'])))
 
 
-def _in_flight(item) -> dict[str, Any]:
-  return {'timestamp': item.timestamp, 'delay': item.delay,
-          'value': np.array(item.value)}
-
-
-def _observation_state(updater) -> dict[str, Any]:
-  """composer's observation buffers and schedules.
-
-  With the default observables (no delay, buffer of one) the next step
-  recomputes every observation, but a delayed or stacked observable reads
-  values the previous steps left here.
-  """
-
-  return {
-      'step_counter': updater._step_counter,
-      'observables': [
-          {'schedule': [list(item) for item in enabled.update_schedule],
-           'arrived': [_in_flight(o) for o in enabled.buffer._arrived_deque],
-           'pending': [_in_flight(o) for o in enabled.buffer._pending_deque]}
-          for enabled in updater._enabled_list]}
-
-
-def _restore_observations(updater, state: dict[str, Any]) -> None:
-
-  enabled_list = list(updater._enabled_list)
-  if len(enabled_list) != len(state['observables']):
-    raise ValueError(f"state has {len(state['observables'])} observables, "
-                     f'the environment {len(enabled_list)}')
-  updater._step_counter = int(state['step_counter'])
-
-  def items(saved):
-    return (obs_buffer.InFlightObservation(
-        s['timestamp'], s['delay'], np.array(s['value'])) for s in saved)
-
-  for enabled, saved in zip(enabled_list, state['observables']):
-    enabled.update_schedule = collections.deque(
-        tuple(item) for item in saved['schedule'])
-    buffer = enabled.buffer
-    buffer._arrived_deque = collections.deque(
-        items(saved['arrived']), maxlen=buffer._arrived_deque.maxlen)
-    buffer._pending_deque = collections.deque(items(saved['pending']))
-
-
 # The model arrays the task's robustness options write each episode
 # (`TrackVelocity.robustness_options`: friction, masses, wheel damping,
 # damaged joints), and the statistics that follow the masses. A reset on
@@ -262,22 +217,31 @@ def _restore_model(env, saved: dict[str, Any]) -> None:
 
 
 def env_state(env) -> dict[str, Any]:
-  """Everything the next `env.step` of a composer environment reads.
+  """Everything the next `env.step` of a snake environment reads.
 
   Taken between steps (at an update boundary). Plain data: numpy arrays,
-  numbers, strings, lists and dicts.
+  numbers, strings, lists and dicts. The observation is not saved: every
+  observable of a snake task is read afresh at each step, and one that is
+  not (a delay, a buffer, an aggregator: values earlier steps left in
+  composer's buffers) is refused.
+
+  Raises:
+    ValueError: An enabled observable that is not read raw, named.
   """
+  buffered = sorted(key for key, obs in env.task.observables.items()
+                    if obs.enabled and not core.is_raw(obs))
+  if buffered:
+    raise ValueError(f'observables {buffered} keep values between steps '
+                     '(delay, buffer or aggregator); an exact environment '
+                     'state cannot be saved for them.')
   model, data = env.physics.model.ptr, env.physics.data.ptr
   physics = np.empty(mujoco.mj_stateSize(model, PHYSICS_STATE))
   mujoco.mj_getState(model, data, physics, PHYSICS_STATE)
-
   return {'physics': physics,
           'model': _model_state(env),
           'random_state': _random_state(env.random_state),
           'task': _plain_attributes(env.task),
-          'environment': _plain_attributes(env),
-          'episode_step_count': env._hooks._episode_step_count,
-          'observations': _observation_state(env._observation_updater)}
+          'environment': _plain_attributes(env)}
 
 
 def restore_env_state(env, state: dict[str, Any]) -> None:
@@ -304,9 +268,9 @@ def restore_env_state(env, state: dict[str, Any]) -> None:
   _set_random_state(env.random_state, state['random_state'])
   _restore_attributes(env.task, state['task'])
   _restore_attributes(env, state['environment'])
-
-  env._hooks._episode_step_count = int(state['episode_step_count'])
-  _restore_observations(env._observation_updater, state['observations'])
+  # Checkpoints before 2026-12-24 also hold composer's step-logging counter
+  # and observation buffers ('episode_step_count', 'observations'): the next
+  # step reads neither, so they are ignored.
 
 
 @dataclasses.dataclass(frozen=True)
