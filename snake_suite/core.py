@@ -583,8 +583,7 @@ class Core:
       physics(range(n))
     else:
       run(physics)
-    new = self._empty_like(state)
-    positions, observation = new.positions, new.observation
+    observation, metrics, positions = self._unfilled()
     joints_pos = observation['snake/joints_pos']
     joints_vel = observation['snake/joints_vel']
     joints_torque = observation['snake/joints_torque']
@@ -636,7 +635,6 @@ class Core:
         time >= self._time_limit - 0.5 * dt) | diverged
     discount = np.where(diverged, 0.0, 1.0)
     reward[diverged] = 0.0
-    metrics = new.metrics
     metrics['target_velocity'][:] = targets
     metrics['velocity'][:] = velocity
     metrics['head_progress'][:] = head_progress
@@ -645,10 +643,21 @@ class Core:
     metrics['power'][:] = power
     metrics['target_point'][:] = target_point
     metrics['instability'][:] = instability
-    return dataclasses.replace(
-        new, step=steps, reward=reward, discount=discount, last=last,
-        diverged=diverged, errors=tuple(errors))
+    return State(step=steps, observation=observation, reward=reward,
+                 discount=discount, last=last, diverged=diverged,
+                 errors=tuple(errors), metrics=metrics, positions=positions)
 
-  def _empty_like(self, state: State) -> State:
-    del state
-    return self._empty_state()
+  def _unfilled(self) -> tuple[dict, dict, dict]:
+    """A step's observation, metrics and positions, allocated unfilled:
+    the step writes every entry (np.empty, not np.full: at N = 1 the
+    allocations were a tenth of the step's Python)."""
+    n, n_joints = self._n, len(self._layout.dof)
+    observation = {key: np.empty((n, n_joints if key.startswith(
+        'snake/joints') else 1)) for key in OBSERVATION_KEYS}
+    metrics = {key: np.empty(n) for key in METRICS}
+    metrics['joint_power'] = np.empty((n, n_joints))
+    metrics['target_point'] = np.empty((n, 2))
+    metrics['instability'] = np.empty(n, bool)
+    positions = {'com': np.empty((n, 3)), 'sites': np.empty((n, 4, 3)),
+                 'root': np.empty((n, 2))}
+    return observation, metrics, positions

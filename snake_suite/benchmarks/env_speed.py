@@ -4,8 +4,11 @@ Physics dominates the cost of everything in this project, so the figure that
 matters is how close `env.step` comes to the raw physics it wraps: the ratio
 env steps/s / (raw physics steps/s / substeps), measured in one run on the
 same compiled model while the snake slithers under a gait. Rounds alternate
-between the two loops so that machine noise hits both alike; each figure is
-the best round.
+between the loops so that machine noise hits them alike; each figure is
+the best round. Beside them, the same task in the fast substep loop that
+the tracking tasks step in (a subclass that does not declare
+`STEPS_ON_CORE`), which stepped the velocity tasks before they moved onto
+the core at N = 1.
 """
 
 from __future__ import annotations
@@ -20,8 +23,14 @@ import numpy as np
 from snake_suite import suite
 from snake_suite.agents import gait
 from snake_suite.protocol import evaluation
+from snake_suite.tasks import snake
 
-GOAL_RATIO = 0.85
+# Issue 21's goal for env.step over raw mj_step.
+GOAL_RATIO = 0.9
+
+
+class _FastLoopTask(snake.TrackVelocity):
+  """The velocity task off the core: `SnakeEnvironment`'s fast loop."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,6 +38,7 @@ class BenchResult:
   raw_physics_steps_per_s: float
   env_steps_per_s: float
   substeps: int
+  fast_loop_steps_per_s: float | None = None
 
   @property
   def ratio(self) -> float:
@@ -45,10 +55,12 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
   """
   actions = evaluation.record_actions(gait.GaitEquation(*gait.REFERENCE_GAIT),
                                       steps)
+  task_kwargs = {'target_velocity': 0.15, 'episode_steps': steps + 1}
   env = suite.load('snake', 'track_velocity',
-                   task_kwargs={'target_velocity': 0.15, 'random': 0,
-                                'episode_steps': steps + 1})
+                   task_kwargs={**task_kwargs, 'random': 0})
   env.reset()
+  fast = snake.make_environment(_FastLoopTask, random=0,
+                                task_kwargs=task_kwargs)
   physics = env.physics
   model = physics.model.ptr
   substeps = int(round(env.control_timestep() / model.opt.timestep))
@@ -57,7 +69,7 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
   initial = np.empty(mujoco.mj_stateSize(model, spec))
   mujoco.mj_getState(model, physics.data.ptr, initial, spec)
   data = mujoco.MjData(model)
-  raw_times, env_times = [], []
+  raw_times, env_times, fast_times = [], [], []
   for _ in range(rounds):
     mujoco.mj_setState(model, data, initial, spec)
     mujoco.mj_forward(model, data)
@@ -72,8 +84,15 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
     for action in actions:
       env.step(action)
     env_times.append(time.perf_counter() - start)
+
+    fast.reset()
+    start = time.perf_counter()
+    for action in actions:
+      fast.step(action)
+    fast_times.append(time.perf_counter() - start)
   return BenchResult(raw_physics_steps_per_s=steps * substeps / min(raw_times),
-                     env_steps_per_s=steps / min(env_times), substeps=substeps)
+                     env_steps_per_s=steps / min(env_times), substeps=substeps,
+                     fast_loop_steps_per_s=steps / min(fast_times))
 
 
 def format_result(result: BenchResult) -> str:
@@ -86,5 +105,9 @@ def format_result(result: BenchResult) -> str:
       f'env.step:                                 '
       f'{result.env_steps_per_s:,.0f} env steps/s',
       f'ratio env / raw: {result.ratio:.2f} (goal >= {GOAL_RATIO})',
-  ])
+  ] + ([] if result.fast_loop_steps_per_s is None else [
+      f'fast substep loop (the tracking tasks\' step): '
+      f'{result.fast_loop_steps_per_s:,.0f} env steps/s; env.step on the '
+      f'core / fast loop: '
+      f'{result.env_steps_per_s / result.fast_loop_steps_per_s:.2f}']))
 
