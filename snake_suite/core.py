@@ -36,6 +36,14 @@ what stops a copy (a task class that does not declare
 `TrackVelocity.STEPS_ON_CORE` itself, a hook set on the instance, an
 entity or extra hook, an observable that is not read raw, an n_sub_steps
 override, RK4); `Core.over` refuses such copies with that reason.
+
+A task that adds to the velocity task's step declares where
+(`TrackVelocity.core_begin_step`, `core_end_step`, `core_observation`,
+`core_observation_keys`): the tracking tasks move their target before the
+physics and take their distance, reward and observation after it. The
+core calls these copy by copy, where composer would run the task's hooks,
+so such a task steps here bit for bit as in composer's loop
+(tests/tracking_test.py).
 """
 
 from __future__ import annotations
@@ -66,7 +74,8 @@ METRICS = ('target_velocity', 'velocity', 'head_progress',
 # the copy off the core.
 _TASK_HOOKS = ('before_step', 'after_step', 'before_substep', 'after_substep',
                'get_reward', 'get_discount', 'should_terminate_episode',
-               'run_substeps', 'reward_power')
+               'run_substeps', 'reward_power', 'core_begin_step',
+               'core_end_step', 'core_observation')
 _ENTITY_HOOKS = ('before_step', 'after_step', 'before_substep',
                  'after_substep')
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -191,9 +200,10 @@ def unsupported(env) -> str | None:
       or physics.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4):
     return 'the physics steps with RK4 or without legacy_step'
   enabled = {key: obs for key, obs in task.observables.items() if obs.enabled}
-  if set(enabled) != set(OBSERVATION_KEYS):
-    return (f'its observation is {sorted(enabled)}, not the velocity task\'s '
-            f'{sorted(OBSERVATION_KEYS)}')
+  expected = OBSERVATION_KEYS + tuple(task.core_observation_keys)
+  if set(enabled) != set(expected):
+    return (f'its observation is {sorted(enabled)}, not the task\'s '
+            f'{sorted(expected)}')
   noisy = sorted(k for k, obs in enabled.items() if not is_raw(obs))
   if noisy:
     return f'observables {noisy} are not read raw'
@@ -223,9 +233,27 @@ def _constants(task, physics) -> _Constants:
                     reward_power=task.reward_power)
 
 
+def _has_hooks(task) -> bool:
+  """Whether the task adds to the velocity task's step on the core (the
+  tracking tasks' moving target and reward: `TrackVelocity.core_end_step`)."""
+  base = snake.TrackVelocity
+  return any(getattr(type(task), name) is not getattr(base, name)
+             for name in ('core_begin_step', 'core_end_step',
+                          'core_observation'))
+
+
+def _observation_sizes(env) -> dict:
+  """Key -> size of what the core observes of `env`'s task, in order:
+  `OBSERVATION_KEYS`, then the task's own (`core_observation_keys`)."""
+  spec = env.observation_spec()
+  keys = OBSERVATION_KEYS + tuple(env.task.core_observation_keys)
+  return {key: int(np.prod(spec[key].shape)) for key in keys}
+
+
 def _reward_signature(task) -> tuple:
   """What must agree between copies for one batched reward."""
-  return (task.reward_velocity, task.velocity_reward_shape,
+  return (type(task), tuple(task.core_observation_keys),
+          task.reward_velocity, task.velocity_reward_shape,
           task.power_scale_w, task.phi_dot_max,
           task.snake.config, float(task.control_timestep),
           int(task.physics_steps_per_control_step))
@@ -243,8 +271,14 @@ class Core:
   def __init__(self, models: Sequence, datas: Sequence, layout: Layout,
                constants: _Constants, episode_steps: np.ndarray,
                time_limit: np.ndarray, envs: Sequence | None = None,
-               targets: np.ndarray | None = None):
+               targets: np.ndarray | None = None,
+               sizes: dict | None = None):
     self._models = list(models)
+    n_joints = len(layout.dof)
+    # What the core observes, key -> size (the velocity task's by default).
+    self._sizes = sizes or {key: n_joints if key.startswith('snake/joints')
+                            else 1 for key in OBSERVATION_KEYS}
+    self._task_hooks = envs is not None and _has_hooks(envs[0].task)
     self._datas = list(datas)
     self._layout = layout
     self._constants = constants
@@ -288,7 +322,8 @@ class Core:
                Layout.of(physics[0], envs[0].task.snake),
                _constants(envs[0].task, physics[0]),
                [env.task.episode_steps for env in envs],
-               [env.time_limit for env in envs], envs=envs)
+               [env.time_limit for env in envs], envs=envs,
+               sizes=_observation_sizes(envs[0]))
 
   @classmethod
   def replicas(cls, env, n: int) -> 'Core':
@@ -310,6 +345,10 @@ class Core:
     if env.task.damage_steps:
       raise ValueError('replicas share one model: damage from a later step '
                        '(damaged_joints from_step > 0) cannot be stepped.')
+    if _has_hooks(env.task):
+      raise ValueError(f'replicas step the velocity task alone; '
+                       f'{type(env.task).__name__} adds to its step per '
+                       'environment (use Core.over).')
     physics = env.physics
     model = physics.model.ptr
     datas = [mujoco.MjData(model) for _ in range(int(n))]
@@ -397,7 +436,7 @@ class Core:
         timestep = env.reset()
         self._rebind(i)
         self._read_positions(i, state.positions)
-        for key in OBSERVATION_KEYS:
+        for key in self._sizes:
           observation[key][i] = np.reshape(timestep.observation[key], -1)
       state.step[i] = 0
       state.reward[i] = 0.0
@@ -462,8 +501,8 @@ class Core:
 
   def _empty_state(self) -> State:
     n, n_joints = self._n, len(self._layout.dof)
-    observation = {key: np.zeros((n, n_joints if key.startswith(
-        'snake/joints') else 1)) for key in OBSERVATION_KEYS}
+    observation = {key: np.zeros((n, size))
+                   for key, size in self._sizes.items()}
     metrics = {key: np.full((n,), np.nan) for key in METRICS}
     metrics['joint_power'] = np.full((n, n_joints), np.nan)
     metrics['target_point'] = np.full((n, 2), np.nan)
@@ -505,6 +544,10 @@ class Core:
     observation['heading_error'][i, 0] = kinematics.heading_error(
         kinematics.yaw(data.xmat[layout.root]),
         positions['sites'][i, _CAMERA, :2], target_point)
+    if self._task_hooks:
+      env = self._envs[i]
+      for key, value in env.task.core_observation(env.physics).items():
+        observation[key][i] = np.reshape(value, -1)
 
   def _target(self, i: int) -> float:
     if self._envs is None:
@@ -555,6 +598,8 @@ class Core:
         task = self._envs[i].task
         if task.damage_steps and int(state.step[i]) in task.damage_steps:
           task.apply_damage(self._envs[i].physics, int(state.step[i]))
+        if self._task_hooks:
+          task.core_begin_step(self._envs[i].physics)
     errors: list = [None] * n
     instability = np.zeros(n, bool)
     signed, stale = self._signed_power, self._stale
@@ -629,6 +674,15 @@ class Core:
     clipped = constants.reward_clipped
     reward = np.array([snake.snake_reward(t, v, p, clipped) for t, v, p in zip(
         targets.tolist(), reading.tolist(), power_term.tolist())])
+    if self._task_hooks:  # the task's own reward and observation, copy by copy.
+      for i, env in enumerate(self._envs):
+        task, physics_i = env.task, env.physics
+        if active[i]:
+          own = task.core_end_step(physics_i)
+          if own is not None:
+            reward[i] = own
+        for key, value in task.core_observation(physics_i).items():
+          observation[key][i] = np.reshape(value, -1)
     steps = state.step + active
     diverged = np.array([e is not None for e in errors])
     last = (steps >= episode_steps) | (
@@ -652,8 +706,8 @@ class Core:
     the step writes every entry (np.empty, not np.full: at N = 1 the
     allocations were a tenth of the step's Python)."""
     n, n_joints = self._n, len(self._layout.dof)
-    observation = {key: np.empty((n, n_joints if key.startswith(
-        'snake/joints') else 1)) for key in OBSERVATION_KEYS}
+    observation = {key: np.empty((n, size))
+                   for key, size in self._sizes.items()}
     metrics = {key: np.empty(n) for key in METRICS}
     metrics['joint_power'] = np.empty((n, n_joints))
     metrics['target_point'] = np.empty((n, 2))

@@ -91,15 +91,16 @@ def test_unsupported_names_the_reason():
     core.Core.over([env, undeclared])
 
 
-def test_tracking_tasks_are_refused_in_mode_batched_and_step_in_auto():
-  name = 'follow_line'
+def test_tracking_tasks_step_on_the_core_but_not_as_replicas():
   kwargs = {'episode_steps': EPISODE}
-  with pytest.raises(ValueError, match='core cannot step'):
-    vector.make('snake', name, 2, task_kwargs=kwargs, mode='batched')
-  with vector.make('snake', name, 2, task_kwargs=kwargs) as venv:
-    assert venv.mode == 'step' and not venv.batched
-  with vector.make('snake', 'track_velocity', 2, task_kwargs=kwargs) as venv:
+  with vector.make('snake', 'follow_line', 2, task_kwargs=kwargs) as venv:
     assert venv.mode == 'batched' and venv.batched
+  tracking_env = _envs([0], task='follow_line')[0]
+  tracking_env.reset()
+  with pytest.raises(ValueError, match='TrackTarget adds to its step'):
+    core.Core.replicas(tracking_env, 2)
+  with pytest.raises(ValueError, match='other reward or step constants'):
+    core.Core.over([_envs([0])[0], tracking_env])
 
 
 def test_replicas_start_from_the_environment_and_reset_there():

@@ -92,9 +92,7 @@ def test_target_stays_ahead_in_the_environment(task):
   env = _load(task)
   policy = steering.fast_steering()
   timestep = env.reset()
-  assert env.uses_fast_loop  # the task has no substep hook of its own.
-  assert not env.steps_on_core  # the core steps the velocity tasks only.
-  assert 'STEPS_ON_CORE' in env.core_unsupported
+  assert env.steps_on_core, env.core_unsupported
   track = env.task.track
   arc = env.task.target_arc_length
   while not timestep.last():
@@ -306,6 +304,78 @@ def test_baseline_tracks_the_line_better_than_holding_still():
   assert baseline[0]['mean_tracking_error'] < 0.6 * still[0][
       'mean_tracking_error']
   assert '| line |' in steering.format_table(baseline)
+
+
+def _tracking_rollout(env, actions, step):
+  """Everything a tracking step returns or leaves behind, per step."""
+  env.reset()
+  rows = []
+  for action in actions:
+    timestep = step(env, action)
+    if timestep.first():
+      rows.append(np.zeros(1))
+      continue
+    task = env.task
+    rows.append(np.concatenate(
+        [np.ravel(v) for v in timestep.observation.values()]
+        + [[timestep.reward, timestep.discount, task.last_distance,
+            task.last_velocity, task.last_power], task.target_position,
+           env.physics.get_state()]))
+  return rows
+
+
+@pytest.mark.parametrize('task,camera', [('follow_line', False),
+                                         ('follow_random', False),
+                                         ('follow_circle', False),
+                                         ('follow_line', True)])
+def test_the_core_steps_a_tracking_task_as_composer_does(task, camera):
+  """The moving target, distances, reward and tracking observation added
+  on the core copy by copy give composer's own loop bit for bit, over an
+  episode end and a drawn random track (and the head camera's row)."""
+  from dm_control import composer
+  if camera and rendering.rendering_problem():
+    pytest.skip('offscreen rendering is unavailable here: '
+                f'{rendering.rendering_problem()}')
+  kwargs = {'random': 3, 'episode_steps': 20}
+  if camera:
+    kwargs['head_camera'] = True
+  actions = np.random.default_rng(2).uniform(-1.5, 1.5, (45, 8))
+  ours_env = suite.load('snake', task, kwargs)
+  ours = _tracking_rollout(ours_env, actions, type(ours_env).step)
+  assert ours_env.steps_on_core
+  stock = _tracking_rollout(suite.load('snake', task, kwargs), actions,
+                            composer.Environment.step)
+  assert len(ours) == len(stock) == len(actions)
+  for t, (a, b) in enumerate(zip(ours, stock)):
+    np.testing.assert_array_equal(a, b, err_msg=f'step {t}')
+
+
+def test_vector_env_steps_a_tracking_task_as_single_envs_do():
+  seeds = [0, 7]
+  actions = np.random.default_rng(4).uniform(-1.5, 1.5, (7, 2, 8))
+  venv = vector.make('snake', 'follow_random', num_envs=2,
+                     task_kwargs={'episode_steps': 4}, seed=seeds)
+  singles = [suite.load('snake', 'follow_random',
+                        {'episode_steps': 4, 'random': s}) for s in seeds]
+  try:
+    assert venv.batched
+    venv.reset()
+    for env in singles:
+      env.reset()
+    for action in actions:
+      batch = venv.step(action)
+      for i, env in enumerate(singles):
+        timestep = env.step(action[i])
+        assert batch.reward[i] == timestep.reward
+        for key, value in timestep.observation.items():
+          np.testing.assert_array_equal(batch.final_observation[key][i],
+                                        value)
+        if timestep.last():
+          env.reset()
+      for i, env in enumerate(venv.envs):
+        assert env.task.last_distance == singles[i].task.last_distance
+  finally:
+    venv.close()
 
 
 def test_vector_env_steps_a_tracking_task():

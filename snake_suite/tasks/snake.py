@@ -751,6 +751,36 @@ class TrackVelocity(composer.Task):
     """`instability_time` of this step (it started at `_step_start_time`)."""
     return instability_time(self._step_start_time, time, integrations, dt)
 
+  # --- What a task adds to the velocity task's step on the core ------------
+  #
+  # `snake_suite.core` runs the velocity task's step for every copy as
+  # arrays; a subclass that declares STEPS_ON_CORE and adds to the step (the
+  # tracking tasks' moving target) overrides these, which the core calls
+  # copy by copy, at the points where composer would run the task's hooks.
+
+  @property
+  def core_observation_keys(self) -> tuple[str, ...]:
+    """Observation keys beyond `OBSERVATION_KEYS` + heading_error that
+    `core_observation` fills."""
+    return ()
+
+  def core_begin_step(self, physics) -> None:
+    """After the action and damage are applied, before the physics: what
+    `before_step` adds to the velocity task's (nothing here)."""
+
+  def core_end_step(self, physics) -> float | None:
+    """After the physics and the velocity figures: what `after_step` adds,
+    and the step's reward if it is the task's own (None: the velocity
+    task's, which the core computes for all copies at once)."""
+    del physics
+    return None
+
+  def core_observation(self, physics) -> Mapping[str, np.ndarray]:
+    """Observation entries the task computes itself (its
+    `core_observation_keys`, and any of the velocity task's it replaces)."""
+    del physics
+    return {}
+
   def record_step(self, step_count: int, velocity: float,
                   head_progress: float, authors_velocity: float,
                   joint_power: np.ndarray, target_point: np.ndarray) -> None:

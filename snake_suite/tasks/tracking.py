@@ -398,6 +398,10 @@ class TrackTarget(snake.TrackVelocity):
   """
 
   CONFIG = TrackingConfig
+  # `snake_suite.core` steps it: the velocity task's step, with the moving
+  # target, the distances, the reward and the tracking observation added
+  # copy by copy (`core_begin_step`, `core_end_step`, `core_observation`).
+  STEPS_ON_CORE = True
 
   def __init__(self, config: TrackingConfig | None = None, **kwargs):
     """Builds the task.
@@ -613,6 +617,20 @@ class TrackTarget(snake.TrackVelocity):
   def before_step(self, physics, action, random_state):
     """The velocity task's step start, then the target moves (TG's rule)."""
     super().before_step(physics, action, random_state)
+    self.core_begin_step(physics)
+
+  def after_step(self, physics, random_state):
+    super().after_step(physics, random_state)
+    self._target_distance = self._head_distance(physics)
+
+  # --- On the core (`snake_suite.core`): the same, copy by copy ----------------
+
+  @property
+  def core_observation_keys(self) -> tuple[str, ...]:
+    return self.policy_observation_keys[len(snake.OBSERVATION_KEYS):]
+
+  def core_begin_step(self, physics) -> None:
+    """The target moves (TG's rule) from where the head starts the step."""
     self._sync_track()
     self._place(physics, move_target(
         self._track, self._arc_length, self._head_xy(physics),
@@ -620,9 +638,21 @@ class TrackTarget(snake.TrackVelocity):
         min_distance=self._min_distance, max_distance=self._max_distance))
     self._target_distance_before = self._head_distance(physics)
 
-  def after_step(self, physics, random_state):
-    super().after_step(physics, random_state)
+  def core_end_step(self, physics) -> float:
+    """The distance after the step, and the tracking reward."""
     self._target_distance = self._head_distance(physics)
+    return self.get_reward(physics)
+
+  def core_observation(self, physics) -> dict[str, np.ndarray]:
+    """heading_error aimed at the target, its bearing and distance, and
+    the camera row, as the task's observables read them."""
+    bearing = self._bearing(physics)
+    observation = {'heading_error': np.array([-bearing]),
+                   'target_bearing': np.array([bearing]),
+                   'target_distance': np.array([self._head_distance(physics)])}
+    if self._head_camera is not None:
+      observation[_CAMERA_KEY] = self._camera_row(physics)
+    return observation
 
   def get_reward(self, physics):
     del physics

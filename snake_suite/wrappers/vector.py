@@ -21,8 +21,8 @@ modes:
       substeps per copy, in the pool. It steps the tasks that declare
       `STEPS_ON_CORE` with their default observation; for any other, mode
       'batched' is refused with the reason (`core.unsupported`).
-  'step': each copy's whole `env.step` in the pool (the tracking tasks,
-      a task with hooks of its own).
+  'step': each copy's whole `env.step` in the pool (a task the core does
+      not step: one with hooks of its own, a noisy observable).
 The default, 'auto', is 'batched' where `core.unsupported` accepts every
 copy and 'step' otherwise, fixed when the vector env is built
 (`VectorEnv.mode` says which was taken). The numbers are the same either
