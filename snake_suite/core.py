@@ -27,7 +27,7 @@ observation, reward and figure against single environments):
      in the `State`; damage that starts at this step set in;
   2. the physics: per copy `snake.step_substeps` (plain `mj_step` calls,
      which release the GIL) with its joint power, in the caller's thread
-     pool (`run`), a diverged copy flagged as `run_substeps` flags it;
+     pool (`run`), a diverged copy flagged when MuJoCo warned or reset it;
   3. per copy a few array reads; then, batched, the velocities, joint
      power, observation, heading error, reward and termination.
 
@@ -74,7 +74,7 @@ METRICS = ('target_velocity', 'velocity', 'head_progress',
 # the copy off the core.
 _TASK_HOOKS = ('before_step', 'after_step', 'before_substep', 'after_substep',
                'get_reward', 'get_discount', 'should_terminate_episode',
-               'run_substeps', 'reward_power', 'core_begin_step',
+               'reward_power', 'core_begin_step',
                'core_end_step', 'core_observation')
 _ENTITY_HOOKS = ('before_step', 'after_step', 'before_substep',
                  'after_substep')

@@ -17,7 +17,7 @@ def test_demo_prints_speed_and_power(capsys):
 def test_bench_env_runs_and_reports_the_ratio(capsys):
   assert cli.main(['bench', 'env', '--steps', '20', '--rounds', '1']) == 0
   out = capsys.readouterr().out
-  assert 'ratio env / raw' in out and 'core / fast loop' in out
+  assert 'ratio env / raw' in out and "core / composer's loop" in out
 
 
 def test_bad_flag_value_exits_2_naming_the_flag(capsys):

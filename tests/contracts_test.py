@@ -1,11 +1,12 @@
 """SnakeEnvironment keeps composer.Environment's contracts.
 
-Its `step` runs on the suite's core at N = 1 (the velocity tasks), in a
-fast substep loop (a task the core does not step), or in composer's own
-loop (a substep hook to run); these tests pin that each honours every
-composer argument (time_limit, raise_exception_on_physics_error), that the
-first two give composer's trajectory, and that each names the time at
-which MuJoCo flagged a diverging simulation.
+Its `step` runs on the suite's core at N = 1 (the velocity and tracking
+tasks) or, for a task the core does not step (a hook of its own, an
+undeclared subclass), in composer's own loop; these tests pin that both
+honour every composer argument (time_limit,
+raise_exception_on_physics_error), that the core gives composer's
+trajectory, and that both name the time at which MuJoCo flagged a
+diverging simulation.
 """
 
 import logging
@@ -35,14 +36,13 @@ def _load(task_kwargs=None, **environment_kwargs):
 def _use_composer_loop(env):
   """An extra substep hook that does nothing: composer's loop must run it."""
   env.add_extra_hook('after_substep', lambda physics, random_state: None)
-  assert not env.uses_fast_loop
 
 
 class _OffCoreTask(snake.TrackVelocity):
-  """The velocity task, undeclared for the core: the fast loop steps it."""
+  """The velocity task, undeclared for the core: composer's loop steps it."""
 
 
-LOOPS = ['core', 'fast', 'composer']
+LOOPS = ['core', 'composer']
 
 
 def _load_loop(loop, task_kwargs=None, **environment_kwargs):
@@ -50,20 +50,15 @@ def _load_loop(loop, task_kwargs=None, **environment_kwargs):
   at a reset, so that the returned one has not started an episode)."""
 
   def build():
-    if loop == 'fast':
-      env = snake.make_environment(_OffCoreTask, random=0,
-                                   environment_kwargs=environment_kwargs,
-                                   task_kwargs=task_kwargs)
-    else:
-      env = _load(task_kwargs, **environment_kwargs)
     if loop == 'composer':
-      _use_composer_loop(env)
-    return env
+      return snake.make_environment(_OffCoreTask, random=0,
+                                    environment_kwargs=environment_kwargs,
+                                    task_kwargs=task_kwargs)
+    return _load(task_kwargs, **environment_kwargs)
 
   twin = build()
   twin.reset()
   assert twin.steps_on_core == (loop == 'core'), twin.core_unsupported
-  assert twin.uses_fast_loop == (loop != 'composer')
   return build()
 
 
@@ -112,10 +107,9 @@ def test_time_limit_ends_the_episode_after_its_steps(loop, time_limit, steps):
   assert env.step(np.zeros(8)).last()
 
 
-@pytest.mark.parametrize('loop', ['core', 'fast'])
-def test_our_steps_give_composers_trajectory(loop):
+def test_the_core_gives_composers_trajectory():
   actions = _actions(30)
-  ours_env = _load_loop(loop, {'episode_steps': 30})
+  ours_env = _load_loop('core', {'episode_steps': 30})
   composer_env = _load({'episode_steps': 30})
   ours, our_types = _rollout(ours_env, actions)
   stock, stock_types = _rollout(composer_env, actions,
@@ -126,11 +120,10 @@ def test_our_steps_give_composers_trajectory(loop):
   assert np.ptp(ours[:, 0]) > 0.1  # the joints do move.
 
 
-@pytest.mark.parametrize('loop', ['core', 'fast'])
-def test_a_pose_set_between_steps_is_where_the_next_step_starts(loop):
+def test_a_pose_set_between_steps_is_where_the_next_step_starts():
   """A dm_env user may move the physics between steps (a pose after reset,
-  a restored state): every loop starts its next step from there, as
-  composer's does, figures and step count included."""
+  a restored state): the core starts its next step from there, as
+  composer's loop does, figures and step count included."""
   actions = _actions(8)
 
   def rollout(env, step, poses=(0, 4)):
@@ -144,7 +137,7 @@ def test_a_pose_set_between_steps_is_where_the_next_step_starts(loop):
                             env.task.step_count))
     return np.array(rows)
 
-  ours = rollout(_load_loop(loop, {'episode_steps': 30}), type(_load()).step)
+  ours = rollout(_load_loop('core', {'episode_steps': 30}), type(_load()).step)
   stock = rollout(_load({'episode_steps': 30}), composer.Environment.step)
   np.testing.assert_array_equal(ours, stock)
   assert ours[-1, -1] == len(actions)
@@ -163,13 +156,12 @@ ROBUSTNESS = {
                        {'joint': 6, 'mode': 'weak', 'fraction': 0.5}]}
 
 
-@pytest.mark.parametrize('loop', ['core', 'fast'])
-def test_our_steps_give_composers_trajectory_with_robustness_options(loop):
+def test_the_core_gives_composers_trajectory_with_robustness_options():
   """Damage that sets in mid-episode, draws and a perturbed start: every
   loop applies them alike, over two episodes."""
   actions = _actions(30)
   options = {'episode_steps': 15, **ROBUSTNESS}
-  ours_env, composer_env = _load_loop(loop, options), _load(options)
+  ours_env, composer_env = _load_loop('core', options), _load(options)
   ours, _ = _rollout(ours_env, actions)
   stock, _ = _rollout(composer_env, actions, step=composer.Environment.step)
   np.testing.assert_array_equal(ours, stock)
@@ -205,8 +197,8 @@ def _env_of(task):
 def test_a_task_substep_hook_runs_every_substep(task_class):
   actions = _actions(5)
   env = _env_of(task_class(target_velocity=0.1))
-  assert not env.uses_fast_loop
   hooked, _ = _rollout(env, actions)
+  assert not env.steps_on_core
   assert env.task.calls == N_SUBSTEPS * len(actions)
   plain, _ = _rollout(_env_of(snake.TrackVelocity(target_velocity=0.1)),
                       actions)
@@ -220,7 +212,7 @@ def test_an_entity_substep_hook_runs_every_substep():
   env.task.snake.before_substep = lambda physics, random_state: calls.append(
       physics.time())
   env.reset()
-  assert not env.uses_fast_loop
+  assert not env.steps_on_core
   for _ in range(3):
     env.step(np.zeros(8))
   assert len(calls) == 3 * N_SUBSTEPS
@@ -248,7 +240,7 @@ def test_any_substep_hook_of_an_entity_takes_composers_loop():
 
   env.task.snake.after_substep = nothing
   env.reset()
-  assert not env.uses_fast_loop
+  assert 'entity Snake has its own' in env.core_unsupported
 
 
 def _diverge(env):
@@ -315,3 +307,17 @@ def test_divergence_names_the_time_mujoco_flagged(loop, servo_kp, caplog):
   assert f'at t = {flagged} s' in str(info.value)
   if servo_kp is None:
     assert flagged == '2.0125'  # the first substep's mj_step1 after 2 s.
+
+
+def test_a_task_off_the_core_says_so_once(caplog):
+  """Nothing falls back silently: the first reset of an environment whose
+  task the core does not step logs why (once, not every episode)."""
+  env = _load_loop('composer')
+  caplog.clear()  # what the twin _load_loop checks on said.
+  with caplog.at_level(logging.WARNING):
+    env.reset()
+    env.reset()
+  said = [r.getMessage() for r in caplog.records
+          if "composer's own loop" in r.getMessage()]
+  assert len(said) == 1 and 'does not declare STEPS_ON_CORE' in said[0]
+  assert env.core_unsupported in said[0]

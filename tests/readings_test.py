@@ -58,7 +58,7 @@ def test_composer_substep_loop_reads_the_same():
   slow = evaluation.make_environment(steps=STEPS)
   slow.add_extra_hook('after_substep', lambda physics, random_state: None)
   timesteps = [fast.reset(), slow.reset()]
-  assert fast.steps_on_core and not slow.uses_fast_loop
+  assert fast.steps_on_core and not slow.steps_on_core
   for _ in range(STEPS):
     action = GAIT(timesteps[0])
     timesteps = [fast.step(action), slow.step(action)]

@@ -5,10 +5,9 @@ matters is how close `env.step` comes to the raw physics it wraps: the ratio
 env steps/s / (raw physics steps/s / substeps), measured in one run on the
 same compiled model while the snake slithers under a gait. Rounds alternate
 between the loops so that machine noise hits them alike; each figure is
-the best round. Beside them, the same task in the fast substep loop that
-the tracking tasks step in (a subclass that does not declare
-`STEPS_ON_CORE`), which stepped the velocity tasks before they moved onto
-the core at N = 1.
+the best round. Beside them, the same task in composer's own loop (a
+subclass that does not declare `STEPS_ON_CORE`), where a task the core does
+not step runs.
 """
 
 from __future__ import annotations
@@ -29,8 +28,8 @@ from snake_suite.tasks import snake
 GOAL_RATIO = 0.9
 
 
-class _FastLoopTask(snake.TrackVelocity):
-  """The velocity task off the core: `SnakeEnvironment`'s fast loop."""
+class _OffCoreTask(snake.TrackVelocity):
+  """The velocity task off the core: composer's own loop."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +37,7 @@ class BenchResult:
   raw_physics_steps_per_s: float
   env_steps_per_s: float
   substeps: int
-  fast_loop_steps_per_s: float | None = None
+  composer_steps_per_s: float | None = None
 
   @property
   def ratio(self) -> float:
@@ -59,7 +58,7 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
   env = suite.load('snake', 'track_velocity',
                    task_kwargs={**task_kwargs, 'random': 0})
   env.reset()
-  fast = snake.make_environment(_FastLoopTask, random=0,
+  off_core = snake.make_environment(_OffCoreTask, random=0,
                                 task_kwargs=task_kwargs)
   physics = env.physics
   model = physics.model.ptr
@@ -69,7 +68,7 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
   initial = np.empty(mujoco.mj_stateSize(model, spec))
   mujoco.mj_getState(model, physics.data.ptr, initial, spec)
   data = mujoco.MjData(model)
-  raw_times, env_times, fast_times = [], [], []
+  raw_times, env_times, composer_times = [], [], []
   for _ in range(rounds):
     mujoco.mj_setState(model, data, initial, spec)
     mujoco.mj_forward(model, data)
@@ -85,14 +84,14 @@ def bench_env(steps: int = 1000, rounds: int = 3) -> BenchResult:
       env.step(action)
     env_times.append(time.perf_counter() - start)
 
-    fast.reset()
+    off_core.reset()
     start = time.perf_counter()
     for action in actions:
-      fast.step(action)
-    fast_times.append(time.perf_counter() - start)
+      off_core.step(action)
+    composer_times.append(time.perf_counter() - start)
   return BenchResult(raw_physics_steps_per_s=steps * substeps / min(raw_times),
                      env_steps_per_s=steps / min(env_times), substeps=substeps,
-                     fast_loop_steps_per_s=steps / min(fast_times))
+                     composer_steps_per_s=steps / min(composer_times))
 
 
 def format_result(result: BenchResult) -> str:
@@ -105,9 +104,9 @@ def format_result(result: BenchResult) -> str:
       f'env.step:                                 '
       f'{result.env_steps_per_s:,.0f} env steps/s',
       f'ratio env / raw: {result.ratio:.2f} (goal >= {GOAL_RATIO})',
-  ] + ([] if result.fast_loop_steps_per_s is None else [
-      f'fast substep loop (the tracking tasks\' step): '
-      f'{result.fast_loop_steps_per_s:,.0f} env steps/s; env.step on the '
-      f'core / fast loop: '
-      f'{result.env_steps_per_s / result.fast_loop_steps_per_s:.2f}']))
+  ] + ([] if result.composer_steps_per_s is None else [
+      f'composer\'s own loop (a task off the core): '
+      f'{result.composer_steps_per_s:,.0f} env steps/s; env.step on the '
+      f'core / composer\'s loop: '
+      f'{result.env_steps_per_s / result.composer_steps_per_s:.2f}']))
 

@@ -670,8 +670,8 @@ class TrackVelocity(composer.Task):
     """Validates and applies the action; notes where the step starts.
 
     Damage that starts at this step (`damaged_joints`' from_step) sets in
-    here, before the physics runs, so composer's substep loop and
-    `run_substeps` see the same model.
+    here, before the physics runs, so composer's substep loop and the core
+    (`snake_suite.core`) see the same model.
     """
     del random_state
     action = _as_real_action(action, self._n_joints)
@@ -695,10 +695,10 @@ class TrackVelocity(composer.Task):
   def after_substep(self, physics, random_state):
     """Takes one substep's joint power, for composer's own substep loop.
 
-    `SnakeEnvironment` normally steps through `run_substeps`, which does the
-    same for all substeps of a step at once; this hook is what composer's
-    stock `step` (taken when some other substep hook must run) calls, so
-    that both ways give the same power.
+    The core (`snake_suite.core`, `step_substeps`) does the same for all
+    substeps of a step at once; this hook is what composer's stock `step`
+    (taken for a task off the core) calls, so that both ways give the same
+    power.
     """
     del random_state
     data = physics.data
@@ -712,39 +712,6 @@ class TrackVelocity(composer.Task):
     # last but one they are what the authors' code reads at the step's end.
     if self._substeps_done == self.physics_steps_per_control_step - 1:
       self._stale_centre = data.site_xpos[self._centre_id, :2].copy()
-
-  def run_substeps(self, physics, n_substeps: int) -> None:
-    """Advances the physics by one control step, integrating joint power.
-
-    This is the hot loop of every environment step, so it runs in plain
-    MuJoCo calls rather than through composer's per-substep hooks
-    (`SnakeEnvironment` calls it only when no substep hook but this task's
-    `after_substep`, which it reproduces, would run). It keeps dm_control's
-    stepping order (mj_step2 then mj_step1, so positions are current after
-    the step); after each substep's integration |qfrc_actuator * qvel| is
-    taken over all dofs (only the actuated joints carry actuator force).
-
-    Raises:
-      control.PhysicsError: MuJoCo raised a warning during the step (as
-        dm_control's `Physics.step` does, any warning counts), or reset the
-        state (time went back), naming when it flagged the state.
-    """
-    model, data = physics.model.ptr, physics.data.ptr
-    warnings = data.warning.number
-    warnings_before = warnings.copy()
-    self._step_start_time = data.time
-    if self._dof_power.shape[0] != n_substeps:
-      self._dof_power = np.zeros((n_substeps, model.nv))
-    step_substeps(model, data, self._dof_power, self._centre_id,
-                  self._stale_centre)
-    self._substeps_done = n_substeps
-    raised = warnings > warnings_before
-    dt = model.opt.timestep
-    end = self._step_start_time + n_substeps * dt
-    if raised.any() or abs(data.time - end) > 0.5 * dt:
-      raise control.PhysicsError(
-          f'MuJoCo reported {warning_names(raised)} at t = '
-          f'{self._instability_time(data.time, n_substeps, dt):.4f} s')
 
   def _instability_time(self, time: float, integrations: int,
                         dt: float) -> float:
@@ -939,49 +906,6 @@ def warning_names(raised: np.ndarray) -> str:
   return ', '.join(names) or 'a reset of the state'
 
 
-def _is_base_hook(method, base_function) -> bool:
-  """Whether a bound hook is `base_function` itself: composer's no-op.
-
-  An override counts even if its body is empty: the check is by identity,
-  declared, not by reading bytecode (such a task runs composer's own loop,
-  with the same numbers).
-  """
-  return getattr(method, '__func__', method) is base_function
-
-
-def _entities_have_substep_hooks(task) -> bool:
-  """Whether an entity of the task has a substep hook of its own (a class
-  override or one set on the instance)."""
-  for entity in task.root_entity.iter_entities():
-    if not (_is_base_hook(entity.before_substep, composer.Entity.before_substep)
-            and _is_base_hook(entity.after_substep,
-                              composer.Entity.after_substep)):
-      return True
-  return False
-
-
-def _task_substeps_run_fast(task) -> bool:
-  """Whether `task.run_substeps` does all the task's substep hooks do.
-
-  True for a task whose before_substep is composer's no-op and whose
-  after_substep is `TrackVelocity.after_substep` (the power integration
-  `run_substeps` reproduces) or composer's no-op. A subclass or instance
-  overriding either hook gets composer's stock loop.
-  """
-  if not callable(getattr(task, 'run_substeps', None)):
-    return False
-  after = task.after_substep
-  return (_is_base_hook(task.before_substep, composer.Task.before_substep)
-          and (getattr(after, '__func__', None) is TrackVelocity.after_substep
-               or _is_base_hook(after, composer.Task.after_substep)))
-
-
-# composer.Environment's state the fast step reads and writes (dm_control
-# 1.0.x, see setup.py). If a release renames any, every step falls back to
-# composer's own `step`.
-_COMPOSER_STATE = ('_reset_next_step', '_hooks', '_observation_updater',
-                   '_physics', '_n_sub_steps')
-_SUBSTEP_HOOKS = ('before_substep', 'after_substep')
 _COMPOSER_ARGUMENTS = inspect.signature(composer.Environment.__init__)
 
 
@@ -992,17 +916,13 @@ class SnakeEnvironment(composer.Environment):
   It takes every argument composer.Environment takes, with the same
   meaning; composer builds the model and starts each episode (`reset`).
   Which step runs is decided at each reset:
-    * the core at N = 1 (`steps_on_core`): the velocity tasks with their
-      default observation, stepped by `snake_suite.core`, the vector env's
-      array-first step for one copy (`core.unsupported` names what takes
-      a task off it; `core_unsupported` says so for this episode);
-    * otherwise composer's hooks in composer's order with the substeps in
-      `TrackVelocity.run_substeps` (`uses_fast_loop`: the tracking tasks),
-      where the task has no substep hook but the power integration
-      `run_substeps` does itself, no entity has one, no extra substep hook
-      was added and the physics steps without RK4;
-    * otherwise composer's own `step`.
-  All three give composer's trajectory bit for bit (tests/contracts_test.py).
+    * the core at N = 1 (`steps_on_core`): the velocity and tracking tasks
+      with their default observation, stepped by `snake_suite.core`, the
+      vector env's array-first step for one copy;
+    * otherwise composer's own `step`, hook by hook and substep by substep
+      (a task with hooks of its own, a noisy observable, an extra hook,
+      RK4: `core_unsupported` names why, and the first such reset logs it).
+  Both give composer's trajectory bit for bit (tests/contracts_test.py).
 
   Two differences from composer, on purpose:
     * A diverged simulation raises `SimulationDivergedError` (a
@@ -1028,18 +948,14 @@ class SnakeEnvironment(composer.Environment):
         arguments.arguments['raise_exception_on_physics_error'])
     # The time limit is applied in `_at_time_limit`, in both loops.
     arguments.arguments['time_limit'] = float('inf')
-    self._extra_substep_hooks = False
-    self._fast_loop_possible = False  # until scanned.
     # The core at N = 1 (`snake_suite.core`), for the episodes it steps:
     # None where it cannot (`steps_on_core`); its state between steps.
     self._core = None
     self._core_state = None
     self._core_reason = 'no episode has started'
     self._core_episode_over = False
+    self._told_off_core = False
     super().__init__(*arguments.args[1:], **arguments.kwargs)
-    self._fast_loop_supported = all(
-        hasattr(self, name) for name in _COMPOSER_STATE)
-    self._scan_for_fast_loop()
 
   @property
   def time_limit(self) -> float:
@@ -1060,12 +976,6 @@ class SnakeEnvironment(composer.Environment):
     return None if self.steps_on_core else self._core_reason
 
   @property
-  def uses_fast_loop(self) -> bool:
-    """Whether a step off the core runs the substeps in `run_substeps`
-    (the tracking tasks) rather than composer's per-substep loop."""
-    return self._fast_loop_possible and _task_substeps_run_fast(self._task)
-
-  @property
   def n_sub_steps(self) -> int | None:
     """The n_sub_steps argument: None unless it overrides the task's."""
     return self._n_sub_steps_override
@@ -1079,13 +989,9 @@ class SnakeEnvironment(composer.Environment):
   def add_extra_hook(self, hook_name, hook_callable):
     super().add_extra_hook(hook_name, hook_callable)
     self._extra_hook_names.add(hook_name)
-    if hook_name in _SUBSTEP_HOOKS:
-      self._extra_substep_hooks = True
-      self._fast_loop_possible = False
 
   def reset(self):
     timestep = super().reset()
-    self._scan_for_fast_loop()
     self._start_core_episode()
     return timestep
 
@@ -1097,27 +1003,16 @@ class SnakeEnvironment(composer.Environment):
     self._core_reason = core.unsupported(self)
     if self._core_reason is not None:
       self._core = self._core_state = None
+      if not self._told_off_core:
+        self._told_off_core = True
+        logging.warning('%s steps in composer\'s own loop, not on the core: '
+                     '%s (the same numbers, more Python per step).',
+                     type(self._task).__name__, self._core_reason)
       return
     if self._core is None:
       self._core = core.Core.over([self])
     self._core_state = self._core.observe()
     self._core_keys = tuple(self.observation_spec())
-
-  def _scan_for_fast_loop(self) -> None:
-    """What of `uses_fast_loop` holds for the episode, read at each reset.
-
-    composer memoises entity hooks and builds the physics (legacy_step,
-    integrator) when it compiles, at reset; so the entities and physics are
-    scanned then, the task's own hooks (cheap to check) at every step.
-    """
-    if not self._fast_loop_supported or self._extra_substep_hooks:
-      self._fast_loop_possible = False
-      return
-    physics = self._physics
-    self._fast_loop_possible = (
-        not _entities_have_substep_hooks(self._task)
-        and getattr(physics, 'legacy_step', True)
-        and physics.model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4)
 
   def _at_time_limit(self) -> bool:
     """Whether the physics time has reached `time_limit`.
@@ -1132,42 +1027,7 @@ class SnakeEnvironment(composer.Environment):
     """Updates the environment using the action and returns a `TimeStep`."""
     if self._core_state is not None:
       return self._core_step(action)
-    if not self.uses_fast_loop:
-      return self._composer_step(action)
-    if self._reset_next_step:
-      self._reset_next_step = False
-      return self.reset()
-    physics, task = self._physics, self._task
-    self._hooks.before_step(physics, action, self.random_state)
-    updater = self._observation_updater
-    updater.prepare_for_next_control_step()
-    diverged = False
-    try:
-      task.run_substeps(physics, self._n_sub_steps)
-    except control.PhysicsError as e:
-      if self._raise_on_physics_error:
-        self._reset_next_step = True
-        raise _diverged_error(str(e), task) from e
-      logging.warning('%s; the episode ends.', e)
-      diverged = True
-    # The updater counts physics steps: its schedule needs one call per
-    # substep, though only the last one computes observations.
-    for _ in range(self._n_sub_steps - 1):
-      updater.update()
-    self._hooks.after_step(physics, self.random_state)
-    updater.update()
-    if diverged:
-      reward, discount, last = 0.0, 0.0, True
-    else:
-      reward = task.get_reward(physics)
-      discount = task.get_discount(physics)
-      last = task.should_terminate_episode(physics) or self._at_time_limit()
-    observation = updater.get_observation()
-    if last:
-      self._reset_next_step = True
-      return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount,
-                             observation)
-    return dm_env.TimeStep(dm_env.StepType.MID, reward, discount, observation)
+    return self._composer_step(action)
 
   def _core_step(self, action) -> dm_env.TimeStep:
     """One step on the core at N = 1: the vector env's step, one copy.

@@ -81,7 +81,7 @@ class TrackVelocityWheelless(snake.TrackVelocity):
   """`TrackVelocity` for the snake without wheels, on anisotropic friction.
 
   Everything but the robot and the floor is the velocity task's: the same
-  observation, action, reward, power integration and fast substep loop.
+  observation, action, reward, power integration and its step on the core.
   """
 
   STEPS_ON_CORE = True  # the velocity task's step (`snake_suite.core`).
