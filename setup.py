@@ -30,12 +30,11 @@ setup(
     },
     package_data={'snake_suite': ['pretrained/*']},
     install_requires=[
-        # SnakeEnvironment's fast step reads composer.Environment's private
-        # stepping state (tests/contracts_test.py checks it against
-        # composer's own step): tested on 1.0.52; below 1.1 because a
-        # minor release may change it (a renamed attribute only makes the
-        # env fall back to composer's step; a changed meaning would not).
-        'dm-control>=1.0.52,<1.1',
+        # Public composer API only: no module reads composer's private
+        # state (tests/architecture_test.py), and the core's step is
+        # checked against composer's own (tests/contracts_test.py). Tested
+        # on 1.0.52 and 1.0.53; below 2, a major release may change it.
+        'dm-control>=1.0.52,<2',
         'dm-env>=1.6',
         'mujoco>=4.0.1',  # what dm-control 1.0.52 needs.
         'numpy>=1.26',

@@ -240,12 +240,12 @@ def test_setup_installs_every_package():
   assert found == listed, (found ^ listed)
 
 
-# composer.Environment's private state. Only `SnakeEnvironment`
-# (tasks/snake.py), a composer.Environment itself, runs composer's hooks
-# with it; everything else steps on the core or through `env.step`.
+# composer.Environment's private state. No module reads or writes it, not
+# even `SnakeEnvironment` (a composer.Environment): the core steps the
+# registered tasks and composer's own `step` the others.
 COMPOSER_PRIVATE = frozenset({'_hooks', '_observation_updater',
-                              '_reset_next_step', '_n_sub_steps'})
-COMPOSER_OWNER = 'snake_suite.tasks.snake'
+                              '_reset_next_step', '_n_sub_steps', '_physics',
+                              '_task'})
 
 
 def composer_private_uses(path: pathlib.Path):
@@ -256,9 +256,8 @@ def composer_private_uses(path: pathlib.Path):
       yield node.lineno, node.attr
 
 
-@pytest.mark.parametrize('module,path', [(m, p) for m, p in MODULES
-                                         if m != COMPOSER_OWNER])
-def test_no_module_but_the_environment_touches_composers_state(module, path):
+@pytest.mark.parametrize('module,path', MODULES)
+def test_no_module_touches_composers_state(module, path):
   uses = list(composer_private_uses(path))
   assert not uses, f'{module} uses composer private state at {uses}'
 

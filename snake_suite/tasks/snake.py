@@ -953,8 +953,10 @@ class SnakeEnvironment(composer.Environment):
     self._core = None
     self._core_state = None
     self._core_reason = 'no episode has started'
-    self._core_episode_over = False
     self._told_off_core = False
+    # Whether the next `step` resets (composer keeps its own such flag
+    # privately; this class reads none of composer's state).
+    self._episode_over = True
     super().__init__(*arguments.args[1:], **arguments.kwargs)
 
   @property
@@ -999,7 +1001,7 @@ class SnakeEnvironment(composer.Environment):
     """Puts the episode on the core at N = 1 where the core steps it."""
     # Imported here: `snake_suite.core` is built on this module.
     from snake_suite import core  # pylint: disable=import-outside-toplevel
-    self._core_episode_over = False
+    self._episode_over = False
     self._core_reason = core.unsupported(self)
     if self._core_reason is not None:
       self._core = self._core_state = None
@@ -1007,7 +1009,7 @@ class SnakeEnvironment(composer.Environment):
         self._told_off_core = True
         logging.warning('%s steps in composer\'s own loop, not on the core: '
                      '%s (the same numbers, more Python per step).',
-                     type(self._task).__name__, self._core_reason)
+                     type(self.task).__name__, self._core_reason)
       return
     if self._core is None:
       self._core = core.Core.over([self])
@@ -1020,11 +1022,17 @@ class SnakeEnvironment(composer.Environment):
     The time advances in whole physics timesteps, up to float rounding;
     within half a timestep of the limit is at it.
     """
-    physics = self._physics
+    physics = self.physics
     return physics.time() >= self._time_limit_s - 0.5 * physics.timestep()
 
   def step(self, action):
-    """Updates the environment using the action and returns a `TimeStep`."""
+    """Updates the environment using the action and returns a `TimeStep`.
+
+    The first step, and the step after one that ended the episode (LAST,
+    or a diverged simulation), resets and returns FIRST, as composer's.
+    """
+    if self._episode_over:
+      return self.reset()
     if self._core_state is not None:
       return self._core_step(action)
     return self._composer_step(action)
@@ -1036,9 +1044,7 @@ class SnakeEnvironment(composer.Environment):
     pose set by hand between steps counts as in composer's loop; the task's
     figures are set from the step's metrics (`TrackVelocity.record_step`).
     """
-    if self._core_episode_over:
-      return self.reset()
-    task = self._task
+    task = self.task
     action = _as_real_action(action, task._n_joints)  # pylint: disable=protected-access
     state = self._core.step(self._core.resync(self._core_state),
                             action[None])
@@ -1050,14 +1056,14 @@ class SnakeEnvironment(composer.Environment):
                      metrics['joint_power'][0], metrics['target_point'][0])
     error = state.errors[0]
     if error is not None:
-      self._core_episode_over = True
+      self._episode_over = True
       if self._raise_on_physics_error:
         raise _diverged_error(str(error), task) from error
       logging.warning('%s; the episode ends.', error)
     observation = collections.OrderedDict(
         (key, state.observation[key][0].copy()) for key in self._core_keys)
     if state.last[0]:
-      self._core_episode_over = True
+      self._episode_over = True
       return dm_env.TimeStep(dm_env.StepType.LAST, float(state.reward[0]),
                              float(state.discount[0]), observation)
     return dm_env.TimeStep(dm_env.StepType.MID, float(state.reward[0]),
@@ -1068,20 +1074,21 @@ class SnakeEnvironment(composer.Environment):
     try:
       timestep = super().step(action)
     except control.PhysicsError as e:
-      self._reset_next_step = True
+      self._episode_over = True
       detail = str(e)
-      task = self._task
+      task, physics = self.task, self.physics
       if isinstance(task, TrackVelocity):
         # composer stopped after the failing substep, which the task's
         # after_substep did not count.
-
-        when = task._instability_time(self._physics.data.time,
+        when = task._instability_time(physics.data.time,
                                       task._substeps_done + 1,
-                                      self._physics.timestep())
+                                      physics.timestep())
         detail += f' at t = {when:.4f} s'
       raise _diverged_error(detail, task) from e
-    if timestep.mid() and self._at_time_limit():
-      self._reset_next_step = True
+    if timestep.last():
+      self._episode_over = True
+    elif self._at_time_limit():
+      self._episode_over = True
       return timestep._replace(step_type=dm_env.StepType.LAST)
     return timestep
 
