@@ -321,3 +321,21 @@ def test_a_task_off_the_core_says_so_once(caplog):
           if "composer's own loop" in r.getMessage()]
   assert len(said) == 1 and 'does not declare STEPS_ON_CORE' in said[0]
   assert env.core_unsupported in said[0]
+
+
+def test_the_step_figures_are_in_the_core_state_as_in_the_task():
+  env = _load({'episode_steps': 5})
+  assert env.state is None  # no episode yet.
+  env.reset()
+  assert env.state.step[0] == 0
+  for action in _actions(3):
+    env.step(action)
+    metrics, task = env.state.metrics, env.task
+    assert metrics['velocity'][0] == task.last_velocity
+    assert metrics['authors_velocity'][0] == task.last_authors_velocity
+    np.testing.assert_array_equal(metrics['joint_power'][0],
+                                  task.last_joint_power)
+  assert env.state.step[0] == task.step_count == 3
+  off_core = _load_loop('composer')
+  off_core.reset()
+  assert off_core.state is None

@@ -972,6 +972,14 @@ class SnakeEnvironment(composer.Environment):
     return self._core_state is not None
 
   @property
+  def state(self):
+    """The core's `State` after the last step or reset (N = 1), None off
+    the core: the step's figures in `state.metrics` (velocity, the authors'
+    reading, joint power, ...), as arrays of one row, beside what the task's
+    properties report."""
+    return self._core_state
+
+  @property
   def core_unsupported(self) -> str | None:
     """Why this episode does not step on the core (`core.unsupported`);
     None where it does."""
