@@ -173,15 +173,17 @@ def unsupported(env) -> str | None:
   attribute but not the declaration, since it may change what a step
   does), no hook of the step is set on the task instance, no entity class
   overrides a step or substep hook, and the enabled observables are
-  exactly `OBSERVATION_KEYS`, read raw.
+  exactly `OBSERVATION_KEYS` and the task's `core_observation_keys`, read
+  raw.
   """
   if not isinstance(env, snake.SnakeEnvironment):
     return f'{type(env).__name__} is not a SnakeEnvironment'
   task = env.task
   cls = type(task)
   if not vars(cls).get('STEPS_ON_CORE', False):
-    return (f'{cls.__name__} does not declare STEPS_ON_CORE = True (the '
-            'core steps the velocity tasks only)')
+    return (f'{cls.__name__} does not declare STEPS_ON_CORE = True (a '
+            'subclass may change what a step does; see TrackVelocity\'s '
+            'core_* methods)')
   patched = [name for name in _TASK_HOOKS if name in vars(task)]
   if patched:
     return f'the task instance sets {patched}'
