@@ -2,6 +2,9 @@
 whose answers are known, and its bad input."""
 
 import argparse
+import dataclasses
+import json
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -9,7 +12,7 @@ import pytest
 
 from snake_suite import cli
 from snake_suite.experiments import frontier, shipped_envelope
-from snake_suite.protocol import intervals
+from snake_suite.protocol import intervals, tables
 
 K = 8
 NOISE = np.linspace(-1.0, 1.0, K)  # the same spread in every column.
@@ -121,6 +124,40 @@ def test_a_wave_run_reported_on_other_seeds_is_refused(tmp_path):
     frontier.ship_wave([run], tmp_path / 'out')
   with pytest.raises(FileNotFoundError, match='no finished wave search'):
     frontier.wave_controller([run])
+
+
+def test_shipping_a_wave_target_keeps_the_others(tmp_path):
+  shipped = tmp_path / 'pretrained'
+  shipped.mkdir()
+  for name in (frontier.WAVE_ROWS, frontier.WAVE_RUNS):
+    shutil.copy(tables.shipped(name), shipped / name)
+  before = tables.read_table(shipped / frontier.WAVE_ROWS)
+  before_runs = json.loads((shipped / frontier.WAVE_RUNS).read_text())['runs']
+  assert '0.15' in before_runs and len(before_runs) > 1
+  # A new 0.15 run: the shipped 0.15 rows with another power.
+  run = tmp_path / 'wave_015'
+  run.mkdir()
+  new_rows = before[before['target_velocity_mps'] == 0.15].copy()
+  new_rows['power_w'] = 1.0
+  tables.write_table(new_rows, run / 'report_rows.csv')
+  protocol = shipped_envelope.protocol()['replicates']
+  result = {**before_runs['0.15'],
+            'report_replicates': dataclasses.asdict(protocol)}
+  (run / 'result.json').write_text(json.dumps(result))
+  (run / 'runs.json').write_text(json.dumps([{'wall_s': 5.0}]))
+  frontier.ship_wave([run], shipped)
+  after = tables.read_table(shipped / frontier.WAVE_ROWS)
+  after_runs = json.loads((shipped / frontier.WAVE_RUNS).read_text())['runs']
+  assert sorted(after_runs) == sorted(before_runs)
+  assert after_runs['0.15']['wall_s'] == 5.0
+  for target, run_entry in before_runs.items():
+    if target != '0.15':
+      assert after_runs[target] == run_entry
+  at = after['target_velocity_mps'] == 0.15
+  assert (after.loc[at, 'power_w'] == 1.0).all() and at.sum() == len(new_rows)
+  kept = before[before['target_velocity_mps'] != 0.15]
+  pd.testing.assert_frame_equal(after[~at].reset_index(drop=True),
+                                kept.reset_index(drop=True))
 
 
 def test_the_shipped_rows_pair_with_the_shipped_envelope():

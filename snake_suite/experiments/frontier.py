@@ -350,9 +350,14 @@ def shipped_floor() -> Callable[[np.ndarray], np.ndarray]:
 
 
 def ship_wave(run_dirs: Sequence[str | pathlib.Path], folder) -> list[str]:
-  """Copies finished wave-search runs' report rows and results into
-  `folder` (`WAVE_ROWS`, `WAVE_RUNS`); each must be reported on the
-  shipped run's report replicates, or the pairing would be void."""
+  """Adds finished wave-search runs' report rows and results to `folder`
+  (`WAVE_ROWS`, `WAVE_RUNS`); each must be reported on the shipped run's
+  report replicates, or the pairing would be void.
+
+  A run replaces what `folder` already ships for its target; the other
+  targets stay, so searches finished in different sessions add up
+  without keeping every run folder.
+  """
   shipped_protocol = shipped_envelope.protocol()
   rows, runs = [], {}
   for run_dir in run_dirs:
@@ -373,6 +378,14 @@ def ship_wave(run_dirs: Sequence[str | pathlib.Path], folder) -> list[str]:
         'config': result['config'], 'sessions': sessions,
         'wall_s': sum(s['wall_s'] for s in sessions)}
   folder = pathlib.Path(folder)
+  if (folder / WAVE_RUNS).is_file() and (folder / WAVE_ROWS).is_file():
+    kept = {target: run for target, run in
+            fileio.read_json(folder / WAVE_RUNS)['runs'].items()
+            if target not in runs}
+    old_rows = tables.read_table(folder / WAVE_ROWS)
+    rows.insert(0, old_rows[[f'{v:.2f}' in kept for v in
+                             old_rows['target_velocity_mps']]])
+    runs = dict(sorted({**kept, **runs}.items()))
   tables.write_table(pd.concat(rows, ignore_index=True), folder / WAVE_ROWS)
   # Shipped from the machine that ran them: its versions are theirs.
   fileio.write_json(folder / WAVE_RUNS, {'runs': runs,
