@@ -4,6 +4,7 @@ whose answers are known, and its bad input."""
 import argparse
 import dataclasses
 import json
+import pathlib
 import shutil
 
 import numpy as np
@@ -206,3 +207,18 @@ def test_goals_need_the_ratio_every_target_and_tracking():
   assert not off['meets_goals'] and off['tracks'] == 0
   assert '| a | 0.600 [0.590, 0.610] |' in frontier.format_goals(
       pd.DataFrame([met]))
+
+
+def test_the_docs_tables_are_the_shipped_rows_own(tmp_path):
+  # docs/frontier.md pastes `snake-suite frontier`'s two summary tables;
+  # shipping a run without pasting them again would leave the docs stale.
+  controllers, _ = frontier.shipped_controllers()
+  frontier.write_report(tmp_path, controllers)
+  blocks = [b.strip() for b in
+            (tmp_path / 'frontier.md').read_text().split('\n\n') if b.strip()]
+  doc = (pathlib.Path(__file__).parents[1] / 'docs' / 'frontier.md'
+         ).read_text()
+  between = doc[doc.index('<!-- frontier:start'):
+                doc.index('<!-- frontier:end -->')]
+  for table in (blocks[0], blocks[-1]):
+    assert table.startswith('|') and table in between, table.splitlines()[0]

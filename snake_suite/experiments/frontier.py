@@ -61,7 +61,7 @@ FAMILIES = {'envelope': 'grid + BO envelope',
             'lagrangian': 'PPO-Lagrangian'}
 WAVE_ROWS = 'frontier_wave_rows.csv'     # shipped: the CMA-ES report rows.
 WAVE_RUNS = 'frontier_wave_runs.json'    # shipped: their specs and costs.
-TABLE = 'frontier.csv'                   # shipped: the table itself.
+TABLE = 'frontier.csv'                   # written: the table itself.
 # The shipped per-replicate rows of each PPO seed, by family.
 # `ppo_ten_targets` trained on the ten-target schedule the PPO-Lagrangian
 # seeds train on (one seed of the paper's reward).
