@@ -166,10 +166,10 @@ def test_the_shipped_rows_pair_with_the_shipped_envelope():
   k = int(shipped_envelope.envelope_rows('true')['replicate'].nunique())
   for c in controllers:
     # The policies are evaluated at all 46 targets; a wave search runs at
-    # one (the shipped ones at some of the five).
-    targets = (frontier.TARGETS if c.family != 'wave' else
-               sorted(set(c.rows['target_velocity_mps'])))
-    assert targets
+    # one, and one is shipped for each of the five.
+    targets = frontier.TARGETS
+    if c.family == 'wave':
+      assert tuple(sorted(set(c.rows['target_velocity_mps']))) == targets
     for target in targets:
       rows = c.at(target)
       assert rows is not None and len(rows) == k, (c.name, target)
