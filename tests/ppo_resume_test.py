@@ -195,7 +195,9 @@ def test_ctrl_c_checkpoints_the_last_update_and_exits_with_one_line(
   while time.time() < deadline and _log_rows(log) < 2:
     time.sleep(0.1)
   os.killpg(process.pid, signal.SIGINT)
-  _, stderr = process.communicate(timeout=60)
+  # A guard against a hang, not a timing: on a loaded 2-core machine the
+  # update in flight and the checkpoint took over 60 s (2026-12-25).
+  _, stderr = process.communicate(timeout=180)
   assert process.returncode == 130, stderr
   assert 'Traceback' not in stderr
   assert stderr.strip().splitlines()[-1] == 'snake-suite train: interrupted.'
