@@ -173,6 +173,10 @@ def _log_rows(path) -> int:
   return max(len(path.read_text().splitlines()) - 1, 0) if path.exists() else 0
 
 
+def _default_sigint() -> None:
+  signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_checkpoints_the_last_update_and_exits_with_one_line(
     tmp_path):
   # No periodic checkpoint: the one on disk is the interrupt's. With a
@@ -187,17 +191,19 @@ def test_ctrl_c_checkpoints_the_last_update_and_exits_with_one_line(
              str(tmp_path), '--quiet', '--checkpoint-every', '1000', *flags]
   # Its own process group, which a terminal's Ctrl-C signals as a whole:
   # the learner and its workers.
+  # SIGINT as a terminal's foreground job has it: a test run started in the
+  # background of a non-interactive shell inherits SIGINT ignored, and the
+  # trainer (rightly) keeps an inherited SIG_IGN, as nohup expects.
   process = subprocess.Popen(command + ['--total-timesteps', '10000000'],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, start_new_session=True)
+                             text=True, start_new_session=True,
+                             preexec_fn=_default_sigint)
   log = tmp_path / ppo.train.LOG_CSV
   deadline = time.time() + 120
   while time.time() < deadline and _log_rows(log) < 2:
     time.sleep(0.1)
   os.killpg(process.pid, signal.SIGINT)
-  # A guard against a hang, not a timing: on a loaded 2-core machine the
-  # update in flight and the checkpoint took over 60 s (2026-12-25).
-  _, stderr = process.communicate(timeout=180)
+  _, stderr = process.communicate(timeout=60)
   assert process.returncode == 130, stderr
   assert 'Traceback' not in stderr
   assert stderr.strip().splitlines()[-1] == 'snake-suite train: interrupted.'
