@@ -72,7 +72,10 @@ PPO_ROWS = {'ppo': {'ppo_seed1': 'replicated_policy_seed1.csv',
             'lagrangian': {
                 'lagrangian_seed1': 'replicated_policy_lagrangian_seed1.csv',
                 'lagrangian_seed2': 'replicated_policy_lagrangian_seed2.csv',
-                'lagrangian_seed3': 'replicated_policy_lagrangian_seed3.csv'}}
+                'lagrangian_seed3': 'replicated_policy_lagrangian_seed3.csv',
+                # Seed 3 again, constrained to 0.008 m/s (a margin).
+                'lagrangian_tol008_seed3':
+                    'replicated_policy_lagrangian_tol008_seed3.csv'}}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -468,7 +471,8 @@ GOAL_RATIO = 0.65  # P / P_envelope at 0.15 m/s, on both scales.
 # Shipped replicated comparisons (46 targets, both scales) per family.
 COMPARISONS = {'ppo': ('replicated_comparison.csv',
                        'replicated_ten_targets_comparison.csv'),
-               'lagrangian': ('replicated_lagrangian_comparison.csv',)}
+               'lagrangian': ('replicated_lagrangian_comparison.csv',
+                              'replicated_lagrangian_tol008_comparison.csv')}
 
 
 def goals(comparison: pd.DataFrame, name: str,

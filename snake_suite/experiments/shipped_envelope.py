@@ -174,8 +174,9 @@ def run(out, policies: Mapping[str, str], tracked_scale: str | None = None,
 _TABLES = ('comparison.csv', 'claims.csv', 'seeds.csv')
 # The runs the package ships under `ship`'s labels, which `reproduce`
 # reports: the policies trained on the authors' reading, the ten-target
-# variant, and the PPO-Lagrangian seeds (docs/frontier.md).
-SHIPPED_RUNS = ('authors', 'ten_targets', 'lagrangian')
+# variant, the PPO-Lagrangian seeds and the one trained with a tolerance
+# margin (docs/frontier.md).
+SHIPPED_RUNS = ('authors', 'ten_targets', 'lagrangian', 'lagrangian_tol008')
 
 
 def _check_label(label: str) -> None:
