@@ -15,7 +15,7 @@ Rounds alternate between the loops so that machine noise hits them alike;
 each figure is the best round. Steps/s counts copy steps (N per batched
 step). The printed ratios are the issue's: the batched vector env at 2
 threads over 1 (goal >= 1.8) and over bare rollout at the same threads
-(goal >= 0.85). The load average is printed beside them: on a loaded
+(goal >= 0.9). The load average is printed beside them: on a loaded
 2-core machine a second thread buys less.
 """
 
@@ -39,7 +39,8 @@ __all__ = ['TASK_KWARGS', 'THREAD_SCALING_GOAL', 'ROLLOUT_RATIO_GOAL',
 
 TASK_KWARGS = {'target_velocity': 0.15}
 THREAD_SCALING_GOAL = 1.8
-ROLLOUT_RATIO_GOAL = 0.85
+# "One step, array-first" asks 0.9 (the vector env's first issue asked 0.85).
+ROLLOUT_RATIO_GOAL = 0.9
 _OFFSET = 37  # steps between the copies' starting points in the recording.
 
 
