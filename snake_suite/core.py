@@ -212,6 +212,14 @@ def unsupported(env) -> str | None:
   return None
 
 
+def _views(data) -> tuple:
+  """The arrays of `data` that a step reads, taken once: each attribute
+  read of an MjData builds a new numpy view (a tenth of a copy's Python per
+  step); the views stay valid as long as `data` lives."""
+  return (data.sensordata, data.site_xpos, data.xpos, data.xmat, data.qpos,
+          data.qvel, data.qfrc_actuator, data.warning.number)
+
+
 @dataclasses.dataclass(frozen=True)
 class _Constants:
   """What every copy of a core shares: the step's constants."""
@@ -292,6 +300,7 @@ class Core:
     self._signed_power = np.zeros((self._n, constants.n_substeps,
                                    self._models[0].nv))
     self._stale = np.zeros((self._n, 2))
+    self._views = [_views(data) for data in self._datas]
 
   # --- Construction ------------------------------------------------------
 
@@ -495,6 +504,7 @@ class Core:
     physics = env.physics
     self._models[i] = physics.model.ptr
     self._datas[i] = physics.data.ptr
+    self._views[i] = _views(self._datas[i])
     self._episode_steps[i] = env.task.episode_steps
     self._time_limit[i] = env.time_limit
     reason = unsupported(env)
@@ -608,28 +618,6 @@ class Core:
     centre = int(layout.sites[_CENTRE])
     n_sub, dt = constants.n_substeps, constants.physics_dt
 
-    def physics(chunk) -> None:
-      for i in chunk:
-        if not active[i]:
-          continue
-        data = datas[i]
-        warnings = data.warning.number
-        before = warnings.copy()
-        start_time = data.time
-        snake.step_substeps(models[i], data, signed[i], centre, stale[i])
-        raised = warnings > before
-        instability[i] = raised[snake.INSTABILITY_WARNINGS].any()
-        if raised.any() or abs(data.time - (start_time + n_sub * dt)) > (
-            0.5 * dt):
-          errors[i] = control.PhysicsError(
-              f'MuJoCo reported {snake.warning_names(raised)} at t = '
-              f'{snake.instability_time(start_time, data.time, n_sub, dt):.4f}'
-              ' s')
-
-    if run is None:
-      physics(range(n))
-    else:
-      run(physics)
     observation, metrics, positions = self._unfilled()
     joints_pos = observation['snake/joints_pos']
     joints_vel = observation['snake/joints_vel']
@@ -637,24 +625,55 @@ class Core:
     head_velocity = observation['snake/head_velocity']
     xmat = np.empty((n, 9))
     time = np.empty(n)
-    targets = np.empty(n)
-    episode_steps = self._episode_steps
     com, sites, root = positions['com'], positions['sites'], positions['root']
-    for i, data in enumerate(datas):
-      sensordata = data.sensordata
-      com[i] = sensordata[layout.com]
-      sites[i] = data.site_xpos[layout.sites]
-      root[i] = data.xpos[layout.root, :2]
-      xmat[i] = data.xmat[layout.root]
-      joints_pos[i] = data.qpos[layout.qpos]
-      joints_vel[i] = data.qvel[layout.dof]
-      joints_torque[i] = data.qfrc_actuator[layout.dof]
-      head_velocity[i, 0] = sensordata[layout.velocimeter]
-      time[i] = data.time
-      if self._envs is None:
-        targets[i] = self._targets[i]
-      else:  # the task's, read as its own step reads them.
-        task = self._envs[i].task
+    views = self._views
+    com_slice, velocimeter = layout.com, layout.velocimeter
+    site_ids, root_id = layout.sites, layout.root
+    qpos_ids, dof_ids = layout.qpos, layout.dof
+
+    def physics(chunk) -> None:
+      # Each copy's step and then its reads, in the caller's thread: the
+      # reads of one copy (under the GIL) overlap another copy's physics
+      # (which releases it), where a read loop after all copies would be
+      # serial.
+      for i in chunk:
+        data = datas[i]
+        (sensordata, site_xpos, xpos, xmat_i, qpos, qvel, qfrc_actuator,
+         warnings) = views[i]
+        if active[i]:
+          before = warnings.copy()
+          start_time = data.time
+          snake.step_substeps(models[i], data, signed[i], centre, stale[i])
+          raised = warnings > before
+          instability[i] = raised[snake.INSTABILITY_WARNINGS].any()
+          if raised.any() or abs(data.time - (start_time + n_sub * dt)) > (
+              0.5 * dt):
+            errors[i] = control.PhysicsError(
+                f'MuJoCo reported {snake.warning_names(raised)} at t = '
+                f'{snake.instability_time(start_time, data.time, n_sub, dt):.4f}'
+                ' s')
+        com[i] = sensordata[com_slice]
+        sites[i] = site_xpos[site_ids]
+        root[i] = xpos[root_id, :2]
+        xmat[i] = xmat_i[root_id]
+        joints_pos[i] = qpos[qpos_ids]
+        joints_vel[i] = qvel[dof_ids]
+        joints_torque[i] = qfrc_actuator[dof_ids]
+        head_velocity[i, 0] = sensordata[velocimeter]
+        time[i] = data.time
+
+    if run is None:
+      physics(range(n))
+    else:
+      run(physics)
+    if self._envs is None:
+      targets = self._targets.astype(np.float64)
+      episode_steps = self._episode_steps
+    else:  # the task's, read as its own step reads them.
+      episode_steps = self._episode_steps
+      targets = np.empty(n)
+      for i, env in enumerate(self._envs):
+        task = env.task
         targets[i] = task.target_velocity
         episode_steps[i] = task.episode_steps
     observation['target_velocity'][:, 0] = targets
