@@ -21,7 +21,8 @@ warm-up length and the order of the schedule (task options `schedule`,
 those global targets; no observation is patched.
 
 `RolloutWorkers.state_dict` captures every copy exactly (MuJoCo state,
-random state, the task's and composer's counters, observation buffers), so
+random state, the drawn model parameters, the task's and the
+environment's declared episode state), so
 a checkpoint at an update boundary resumes the episodes in flight as if the
 run had never stopped (`env_state`, `restore_env_state`).
 
@@ -118,54 +119,17 @@ class TargetSchedule:
 #
 # What the next `env.step` reads, as plain data (numpy arrays, numbers,
 # strings, lists, dicts) that a weights_only checkpoint can hold once the
-# learner turns the arrays into tensors. `restore_env_state` makes an
-# environment built from the same spec (any seed) step on bit for bit.
+# learner turns the arrays into tensors: the integration state, the
+# episode's drawn model parameters, the random state, and what the task and
+# the environment declare as their episode state (`TrackVelocity.
+# EPISODE_STATE`, `SnakeEnvironment.episode_state`); no other attribute is
+# read or written. `restore_env_state` makes an environment built from the
+# same spec (any seed) step on bit for bit.
 
 # Every part of mjData that the integration reads: positions, velocities,
 # actuator activations, the constraint solver's warm start, ctrl, applied
 # forces, mocap, userdata, plugin state.
 PHYSICS_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-_PLAIN = (bool, int, float, str, type(None), np.ndarray, np.generic)
-_SCALARS = (bool, int, float, str, type(None), np.generic)
-
-
-def _plain_attributes(obj) -> dict[str, Any]:
-  """The attributes of `obj` holding plain data, arrays copied.
-
-  The task and composer keep what the next step reads in private attributes
-  (the episode and its step, the target velocity, the last step's velocity
-  and power, whether the next step resets) and its schedule (the target
-  speeds, the warm-up). Taking every plain attribute, constants and tuples
-  of numbers or strings included, does not miss a counter added later; the
-  objects (entities, physics, observables) are rebuilt alike by any
-  environment of the same spec.
-  """
-  state = {}
-  for name, value in vars(obj).items():
-    if isinstance(value, np.ndarray) and value.dtype.kind in 'biuf':
-      state[name] = value.copy()
-    elif isinstance(value, _PLAIN) and not isinstance(value, np.ndarray):
-      state[name] = value
-    elif isinstance(value, tuple) and all(
-        isinstance(v, _SCALARS) for v in value):
-      state[name] = value
-  return state
-
-
-def _restore_attributes(obj, state: dict[str, Any]) -> None:
-  for name, value in state.items():
-    if isinstance(getattr(obj, name, None), np.generic):
-      value = np.asarray(value)[()]  # a checkpoint holds it as a 0-d array.
-    elif isinstance(value, np.ndarray):
-      value = value.copy()
-    elif isinstance(value, tuple):
-      # A tuple of numbers or strings; a checkpoint holds a np.generic one
-      # as a 0-d array.
-      value = tuple(np.asarray(v)[()] if isinstance(v, np.ndarray) else v
-                    for v in value)
-    setattr(obj, name, value)
-
-
 def _random_state(rng: np.random.RandomState) -> dict[str, Any]:
   kind, keys, pos, has_gauss, cached_gaussian = rng.get_state()
   if kind != 'MT19937':
@@ -200,8 +164,7 @@ def _model_state(env) -> dict[str, Any] | None:
   model = env.physics.model.ptr
   return {'fields': {f: getattr(model, f).copy() for f in MODEL_FIELDS},
           'statistics': {f: float(getattr(model.stat, f))
-                         for f in MODEL_STATISTICS},
-          'episode_parameters': repr(task.episode_parameters)}
+                         for f in MODEL_STATISTICS}}
 
 
 def _restore_model(env, saved: dict[str, Any]) -> None:
@@ -211,9 +174,6 @@ def _restore_model(env, saved: dict[str, Any]) -> None:
   mujoco.mj_setConst(model, data)  # the quantities derived from masses.
   for name, value in saved['statistics'].items():
     setattr(model.stat, name, float(value))
-  # Plain data for the checkpoint: the repr of a dict of numbers and tuples.
-  env.task._episode_parameters = ast.literal_eval(
-      saved['episode_parameters'])
 
 
 def env_state(env) -> dict[str, Any]:
@@ -240,8 +200,8 @@ def env_state(env) -> dict[str, Any]:
   return {'physics': physics,
           'model': _model_state(env),
           'random_state': _random_state(env.random_state),
-          'task': _plain_attributes(env.task),
-          'environment': _plain_attributes(env)}
+          'task': env.task.episode_state(),
+          'environment': env.episode_state()}
 
 
 def restore_env_state(env, state: dict[str, Any]) -> None:
@@ -266,11 +226,29 @@ def restore_env_state(env, state: dict[str, Any]) -> None:
   # same state.
   mujoco.mj_step1(model, data)
   _set_random_state(env.random_state, state['random_state'])
-  _restore_attributes(env.task, state['task'])
-  _restore_attributes(env, state['environment'])
+  task_state, env_episode = state['task'], state['environment']
+  if any(name.startswith('_') for name in task_state):
+    task_state, env_episode = _from_attributes(env, state)
+  env.task.restore_episode_state(task_state)
+  env.restore_episode_state(env_episode)
   # Checkpoints before 2026-12-24 also hold composer's step-logging counter
   # and observation buffers ('episode_step_count', 'observations'): the next
   # step reads neither, so they are ignored.
+
+
+def _from_attributes(env, state: dict[str, Any]) -> tuple[dict, dict]:
+  """The task's and the environment's episode state from a checkpoint
+  written before 2026-12-25, which held every plain attribute of both by
+  its private name (and the robustness draws as a repr beside the model)."""
+  attributes = state['task']
+  task_state = {name: attributes['_' + name]
+                for name in env.task.EPISODE_STATE
+                if '_' + name in attributes}
+  model = state.get('model') or {}
+  task_state['episode_parameters'] = ast.literal_eval(
+      model.get('episode_parameters', '{}'))
+  episode_over = state['environment'].get('_episode_over', False)
+  return task_state, {'episode_over': episode_over}
 
 
 @dataclasses.dataclass(frozen=True)

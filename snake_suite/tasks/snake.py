@@ -256,6 +256,22 @@ class TrackVelocity(composer.Task):
   """
 
   STEPS_ON_CORE = True
+  # What an episode changes in the task, by attribute (each kept as `_name`):
+  # the schedule and its position (a resumed copy may be rebuilt for a later
+  # first episode, and goes on with its own), the step count, the last
+  # step's figures (the task's properties), the target point and the step
+  # state of composer's loop, and the robustness draws. `episode_state`
+  # saves exactly these and `restore_episode_state` puts them back, so an
+  # exact resume (`agents.ppo.workers.env_state`) reads no other attribute.
+  # A subclass that keeps more per episode extends the tuple (`TrackTarget`);
+  # tests/env_state_test.py checks, for every registered task, that nothing
+  # else differs after a restore.
+  EPISODE_STATE: tuple[str, ...] = (
+      'fixed_target', 'schedule', 'schedule_mode', 'warmup_episodes',
+      'warmup_velocity', 'episode', 'target', 'step', 'velocity',
+      'head_progress', 'authors_velocity', 'joint_power', 'target_point',
+      'stale_centre', 'step_start_time', 'substeps_done',
+      'episode_parameters')
   # The config this task takes; a subclass with options of its own sets a
   # subclass of it (its fields are then the subclass's kwargs).
   CONFIG: type[VelocityConfig] = VelocityConfig
@@ -291,9 +307,9 @@ class TrackVelocity(composer.Task):
     root_joint = frame.add('joint', type='free', name='root',
                            armature=cfg.joint_armature,
                            frictionloss=cfg.joint_frictionloss)
-    # What the per-step code reads, as plain attributes; the schedule's too,
-    # which a checkpoint (`agents.ppo.workers.env_state`) saves and restores
-    # with the episode count, so that a resumed copy goes on with its own.
+    # What the per-step code reads, as plain attributes; the schedule's are
+    # in `EPISODE_STATE` with the episode count, so that a resumed copy goes
+    # on with its own.
     self._fixed_target = config.target_velocity
     self._schedule = config.schedule
     self._schedule_mode = config.schedule_mode
@@ -486,6 +502,38 @@ class TrackVelocity(composer.Task):
   def episode(self) -> int:
     """Episodes started so far (the one in progress included)."""
     return self._episode
+
+  def episode_state(self) -> dict[str, Any]:
+    """`EPISODE_STATE` by name, taken between steps: numbers, strings,
+    tuples, a dict (the robustness draws) and copied arrays."""
+    state = {}
+    for name in self.EPISODE_STATE:
+      value = getattr(self, '_' + name)
+      if isinstance(value, np.ndarray):
+        value = value.copy()
+      elif isinstance(value, dict):
+        value = dict(value)
+      state[name] = value
+    return state
+
+  def restore_episode_state(self, state: Mapping[str, Any]) -> None:
+    """Puts back what `episode_state` took (from a task of the same spec).
+
+    Raises:
+      ValueError: `state` lacks a name of `EPISODE_STATE` or has one it
+        does not know, named.
+    """
+    missing = sorted(set(self.EPISODE_STATE) - set(state))
+    unknown = sorted(set(state) - set(self.EPISODE_STATE))
+    if missing or unknown:
+      raise ValueError(f'{type(self).__name__} episode state: missing '
+                       f'{missing}, unknown {unknown}.')
+    for name in self.EPISODE_STATE:
+      current = getattr(self, '_' + name)
+      value = _restored(state[name])
+      if isinstance(current, np.ndarray):
+        value = np.array(value, current.dtype)
+      setattr(self, '_' + name, value)
 
   # --- Robustness variants --------------------------------------------------
 
@@ -814,6 +862,19 @@ class TrackVelocity(composer.Task):
     return 1.0  # The episode only ends by time limit: never a failure.
 
 
+def _restored(value):
+  """A saved episode-state value as the task keeps it: a checkpoint's
+  round trip turns numpy scalars into 0-d arrays and may turn tuples into
+  lists."""
+  if isinstance(value, np.ndarray):
+    return value[()] if value.ndim == 0 else value.copy()
+  if isinstance(value, (list, tuple)):
+    return tuple(_restored(v) for v in value)
+  if isinstance(value, dict):
+    return {k: _restored(v) for k, v in value.items()}
+  return value
+
+
 def step_substeps(model, data, signed_power: np.ndarray,
                   stale_site: int | None = None,
                   stale_xy: np.ndarray | None = None) -> None:
@@ -1023,6 +1084,20 @@ class SnakeEnvironment(composer.Environment):
       self._core = core.Core.over([self])
     self._core_state = self._core.observe()
     self._core_keys = tuple(self.observation_spec())
+
+  def episode_state(self) -> dict[str, Any]:
+    """What the next `step` reads besides the physics, the random state and
+    the task's `episode_state`: whether the episode is over (the next step
+    then resets)."""
+    return {'episode_over': bool(self._episode_over)}
+
+  def restore_episode_state(self, state: Mapping[str, Any]) -> None:
+    """Puts back `episode_state`, after the physics and the task have been
+    put back (a checkpoint's restore); the core's state is read afresh from
+    them, so `state` and the next step start where they stand."""
+    self._episode_over = bool(state['episode_over'])
+    if self._core_state is not None:
+      self._core_state = self._core.observe()
 
   def _at_time_limit(self) -> bool:
     """Whether the physics time has reached `time_limit`.

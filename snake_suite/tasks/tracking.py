@@ -402,6 +402,13 @@ class TrackTarget(snake.TrackVelocity):
   # target, the distances, the reward and the tracking observation added
   # copy by copy (`core_begin_step`, `core_end_step`, `core_observation`).
   STEPS_ON_CORE = True
+  # The velocity task's, and the target on its track: where it stands
+  # (arc length, point), the head's distance to it before and after the
+  # step, and the random track's drawn headings (the track is rebuilt from
+  # them, `_sync_track`).
+  EPISODE_STATE = snake.TrackVelocity.EPISODE_STATE + (
+      'arc_length', 'target_xy', 'target_distance', 'target_distance_before',
+      'random_headings')
 
   def __init__(self, config: TrackingConfig | None = None, **kwargs):
     """Builds the task.
