@@ -632,45 +632,46 @@ class Core:
     qpos_ids, dof_ids = layout.qpos, layout.dof
 
     def physics(chunk) -> None:
-      # Each copy's step and then its reads, in the caller's thread: the
-      # reads of one copy (under the GIL) overlap another copy's physics
-      # (which releases it), where a read loop after all copies would be
-      # serial.
       for i in chunk:
+        if not active[i]:
+          continue
         data = datas[i]
-        (sensordata, site_xpos, xpos, xmat_i, qpos, qvel, qfrc_actuator,
-         warnings) = views[i]
-        if active[i]:
-          before = warnings.copy()
-          start_time = data.time
-          snake.step_substeps(models[i], data, signed[i], centre, stale[i])
-          raised = warnings > before
-          instability[i] = raised[snake.INSTABILITY_WARNINGS].any()
-          if raised.any() or abs(data.time - (start_time + n_sub * dt)) > (
-              0.5 * dt):
-            errors[i] = control.PhysicsError(
-                f'MuJoCo reported {snake.warning_names(raised)} at t = '
-                f'{snake.instability_time(start_time, data.time, n_sub, dt):.4f}'
-                ' s')
-        com[i] = sensordata[com_slice]
-        sites[i] = site_xpos[site_ids]
-        root[i] = xpos[root_id, :2]
-        xmat[i] = xmat_i[root_id]
-        joints_pos[i] = qpos[qpos_ids]
-        joints_vel[i] = qvel[dof_ids]
-        joints_torque[i] = qfrc_actuator[dof_ids]
-        head_velocity[i, 0] = sensordata[velocimeter]
-        time[i] = data.time
+        warnings = views[i][-1]
+        before = warnings.copy()
+        start_time = data.time
+        snake.step_substeps(models[i], data, signed[i], centre, stale[i])
+        raised = warnings > before
+        instability[i] = raised[snake.INSTABILITY_WARNINGS].any()
+        if raised.any() or abs(data.time - (start_time + n_sub * dt)) > (
+            0.5 * dt):
+          errors[i] = control.PhysicsError(
+              f'MuJoCo reported {snake.warning_names(raised)} at t = '
+              f'{snake.instability_time(start_time, data.time, n_sub, dt):.4f}'
+              ' s')
 
     if run is None:
       physics(range(n))
     else:
       run(physics)
+    # The reads stay on this thread: run inside the pool's threads, to
+    # overlap one copy's reads with another's physics, they were slower
+    # (docs/benchmarks.md, 2026-12-15: more GIL hand-offs).
+    for i, data in enumerate(datas):
+      (sensordata, site_xpos, xpos, xmat_i, qpos, qvel, qfrc_actuator,
+       _) = views[i]
+      com[i] = sensordata[com_slice]
+      sites[i] = site_xpos[site_ids]
+      root[i] = xpos[root_id, :2]
+      xmat[i] = xmat_i[root_id]
+      joints_pos[i] = qpos[qpos_ids]
+      joints_vel[i] = qvel[dof_ids]
+      joints_torque[i] = qfrc_actuator[dof_ids]
+      head_velocity[i, 0] = sensordata[velocimeter]
+      time[i] = data.time
+    episode_steps = self._episode_steps
     if self._envs is None:
       targets = self._targets.astype(np.float64)
-      episode_steps = self._episode_steps
     else:  # the task's, read as its own step reads them.
-      episode_steps = self._episode_steps
       targets = np.empty(n)
       for i, env in enumerate(self._envs):
         task = env.task

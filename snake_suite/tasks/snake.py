@@ -1147,10 +1147,9 @@ class SnakeEnvironment(composer.Environment):
         (key, state.observation[key][0].copy()) for key in self._core_keys)
     if state.last[0]:
       self._episode_over = True
-      return dm_env.TimeStep(dm_env.StepType.LAST, float(state.reward[0]),
-                             float(state.discount[0]), observation)
-    return dm_env.TimeStep(dm_env.StepType.MID, float(state.reward[0]),
-                           float(state.discount[0]), observation)
+    return dm_env.TimeStep(
+        dm_env.StepType.LAST if state.last[0] else dm_env.StepType.MID,
+        float(state.reward[0]), float(state.discount[0]), observation)
 
   def _composer_step(self, action) -> dm_env.TimeStep:
     """composer's stock `step`, with this class's error and time limit."""
