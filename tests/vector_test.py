@@ -294,3 +294,27 @@ def test_benchmark_runs():
   text = result.format()
   assert 'load average' in text and 'nthread=2' in text
   assert 'over bare rollout, 2 thread(s)' in text and '2 threads over 1' in text
+
+
+def test_the_substep_benchmark_steps_both_ways_alike():
+  """`bench substeps`: one mujoco.rollout call per copy-step, given the
+  copy's own MjData, state, warm start and ctrl, leaves the copies bit for
+  bit where the core's substep loop does; the check sees a difference."""
+  from snake_suite.benchmarks import substep_speed
+  result = substep_speed.bench_substeps(num_envs=2, steps=4, rounds=1)
+  assert result.identical
+  assert set(result.steps_per_s) == {(w, n) for w in ('substeps', 'rollout')
+                                     for n in (1, 2)}
+  assert 'bit for bit alike: yes' in result.format()
+  envs = [suite.load('snake', 'track_velocity', task_kwargs={'random': i})
+          for i in range(2)]
+  for env in envs:
+    env.reset()
+  ctrl = np.zeros((1, 2, 8))
+  a, b = (substep_speed._Copies(envs, ctrl, way)
+          for way in ('substeps', 'rollout'))
+  a.step(0, [0, 1])
+  b.step(0, [0, 1])
+  assert substep_speed._alike(a, b)
+  b.datas[1].qacc_warmstart[0] += 1e-12
+  assert not substep_speed._alike(a, b)

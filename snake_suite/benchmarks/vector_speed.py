@@ -35,7 +35,7 @@ from snake_suite.protocol import evaluation
 from snake_suite.wrappers import vector
 
 __all__ = ['TASK_KWARGS', 'THREAD_SCALING_GOAL', 'ROLLOUT_RATIO_GOAL',
-    'VectorBenchResult', 'bench_vector']
+    'VectorBenchResult', 'bench_vector', 'copy_actions', 'format_load']
 
 TASK_KWARGS = {'target_velocity': 0.15}
 THREAD_SCALING_GOAL = 1.8
@@ -70,7 +70,7 @@ class VectorBenchResult:
   def format(self) -> str:
     lines = [f'{self.num_envs} copies x {self.steps} steps of the reference '
              f'gait; load average (1, 5, 15 min) before '
-             f'{_load(self.load_before)}, after {_load(self.load_after)}, on '
+             f'{format_load(self.load_before)}, after {format_load(self.load_after)}, on '
              f'{os.cpu_count()} CPUs',
              f'  sequential single envs:     '
              f'{self.sequential_steps_per_s:9.0f} steps/s']
@@ -91,11 +91,12 @@ class VectorBenchResult:
     return '\n'.join(lines)
 
 
-def _load(load) -> str:
+def format_load(load) -> str:
+  """A load average triple as the benchmarks print it."""
   return ', '.join(f'{x:.2f}' for x in load)
 
 
-def _copy_actions(num_envs: int, steps: int) -> np.ndarray:
+def copy_actions(num_envs: int, steps: int) -> np.ndarray:
   """(steps, N, 8): the reference gait's actions, copy i from offset 37 i."""
   recorded = evaluation.record_actions(
       gait.GaitEquation(*gait.REFERENCE_GAIT), steps + _OFFSET * num_envs)
@@ -142,7 +143,7 @@ def bench_vector(num_envs: int = 16, steps: int = 200, rounds: int = 3,
                  threads=(1, 2), modes=vector.MODES) -> VectorBenchResult:
   """Best-of-`rounds` copy steps/s of each loop."""
   kwargs = {**TASK_KWARGS, 'episode_steps': steps + 1}
-  actions = _copy_actions(num_envs, steps)
+  actions = copy_actions(num_envs, steps)
   load_before = os.getloadavg()
   singles = [suite.load('snake', 'track_velocity',
                         task_kwargs={**kwargs, 'random': i})

@@ -5,6 +5,9 @@
   `mujoco.rollout` of the same sets;
 * `ppo`: PPO training throughput, in-house against Stable-Baselines3;
 * `record`: an episode with and without Rerun recording;
+* `substeps`: the core's physics call against one `mujoco.rollout` call
+  per copy-step (the lever "One step, array-first" names), checked bit for
+  bit alike;
 * `vector`: the vectorised env (`wrappers.vector`) at 1 and 2 threads
   against the same copies stepped one after another;
 * `versions`: the headline figures and claims under the running MuJoCo
@@ -25,6 +28,7 @@ from snake_suite.agents import gait_engine
 from snake_suite.benchmarks import (
   env_speed,
   ppo_speed,
+  substep_speed,
   vector_speed,
   version_study,
 )
@@ -93,6 +97,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help='alternating rounds; each figure is the best')
   vector.set_defaults(bench_func=_vector)
 
+  substeps = benches.add_parser(
+      'substeps', help="the core's physics call vs one mujoco.rollout call "
+      'per copy-step')
+  substeps.add_argument('--num-envs', type=arguments.positive_int,
+                        default=16)
+  substeps.add_argument('--steps', type=arguments.positive_int, default=200)
+  substeps.add_argument('--rounds', type=arguments.positive_int, default=3,
+                        help='alternating rounds; each figure is the best')
+  substeps.set_defaults(bench_func=_substeps)
+
   study = benches.add_parser(
       'versions', help="the headline figures and claims under this "
       "interpreter's MuJoCo; the table of every release run into --out")
@@ -128,6 +142,13 @@ def run(args: argparse.Namespace) -> int:
 def _env(args: argparse.Namespace) -> int:
   print(env_speed.format_result(env_speed.bench_env(args.steps, args.rounds)))
   return 0
+
+
+def _substeps(args: argparse.Namespace) -> int:
+  result = substep_speed.bench_substeps(args.num_envs, args.steps,
+                                        args.rounds)
+  print(result.format())
+  return 0 if result.identical else 1
 
 
 def _grid(args: argparse.Namespace) -> int:
