@@ -303,8 +303,8 @@ def test_the_substep_benchmark_steps_both_ways_alike():
   from snake_suite.benchmarks import substep_speed
   result = substep_speed.bench_substeps(num_envs=2, steps=4, rounds=1)
   assert result.identical
-  assert set(result.steps_per_s) == {(w, n) for w in ('substeps', 'rollout')
-                                     for n in (1, 2)}
+  assert set(result.steps_per_s) == set(substep_speed._TIMED)
+  assert all(rate > 0 for rate in result.steps_per_s.values())
   assert 'bit for bit alike: yes' in result.format()
   envs = [suite.load('snake', 'track_velocity', task_kwargs={'random': i})
           for i in range(2)]

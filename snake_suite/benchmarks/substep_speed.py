@@ -17,8 +17,11 @@ gait's actions, copy i from offset 37 i):
     the torque sensors and the returned joint velocities; the stale head
     reading and a closing mj_step1 as the core takes them).
 
-Both at 1 and 2 threads (the copies in two chunks, a thread each, as the
-vector env splits them), alternating rounds, the best of each. Each loop
+Both at 1 and 2 threads (the copies in two contiguous halves, a thread
+each, as the vector env splits them), and the substep loop also with the
+copies split interleaved (even / odd) and as one pool task per copy, to see
+whether the halves' uneven costs hold the second thread back; alternating
+rounds, the best of each. Each loop
 steps its own MjData copies from the same start, and the run checks that
 both end bit for bit alike (positions, velocities, warm start, sensors,
 every substep's power), so the comparison is of one computation done two
@@ -51,13 +54,18 @@ __all__ = ['SubstepBenchResult', 'bench_substeps']
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CTRL = mujoco.mjtState.mjSTATE_CTRL.value
+# What is timed: (way, how the copies are split over the threads).
+_TIMED = (('substeps', 'one thread'), ('substeps', 'halves'),
+          ('substeps', 'interleaved'), ('substeps', 'per copy'),
+          ('rollout', 'one thread'), ('rollout', 'halves'))
 
 
 @dataclasses.dataclass(frozen=True)
 class SubstepBenchResult:
   num_envs: int
   steps: int
-  # (way, nthread) -> copy steps/s; way 'substeps' or 'rollout'.
+  # (way, split) -> copy steps/s; way 'substeps' or 'rollout', split
+  # 'one thread', 'halves', 'interleaved' or 'per copy' (2 threads).
   steps_per_s: dict
   identical: bool  # both ways left every copy bit for bit alike.
   load_before: tuple
@@ -70,15 +78,16 @@ class SubstepBenchResult:
              f'{vector_speed.format_load(self.load_before)}, after '
              f'{vector_speed.format_load(self.load_after)}, on '
              f'{os.cpu_count()} CPUs']
-    for (way, nthread), rate in rates.items():
-      lines.append(f'  {way:9s} nthread={nthread}: {rate:8.0f} steps/s '
+    for (way, split), rate in rates.items():
+      lines.append(f'  {way:9s} {split:12s}: {rate:8.0f} steps/s '
                    f'({1e6 / rate:6.1f} us per copy-step)')
-    for nthread in (1, 2):
-      lines.append(f'  rollout over substeps, {nthread} thread(s): '
-                   f'x{rates[("rollout", nthread)] / rates[("substeps", nthread)]:.2f}')
-    for way in ('substeps', 'rollout'):
-      lines.append(f'  {way}, 2 threads over 1: '
-                   f'x{rates[(way, 2)] / rates[(way, 1)]:.2f}')
+    for split in ('one thread', 'halves'):
+      ratio = rates[('rollout', split)] / rates[('substeps', split)]
+      lines.append(f'  rollout over substeps, {split}: x{ratio:.2f}')
+    for way, split in _TIMED:
+      if split != 'one thread':
+        lines.append(f'  {way} {split} over one thread: '
+                     f'x{rates[(way, split)] / rates[(way, "one thread")]:.2f}')
     lines.append('  the two ways end bit for bit alike: '
                  f'{"yes" if self.identical else "NO"}')
     return '\n'.join(lines)
@@ -161,31 +170,35 @@ def bench_substeps(num_envs: int = 16, steps: int = 200,
   for env in envs:
     env.reset()
   ctrl = envs[0].task.snake.config.action_to_ctrl(actions)
-  chunks = {1: [list(range(num_envs))],
-            2: [c.tolist() for c in np.array_split(np.arange(num_envs), 2)
-                if len(c)]}
-  best: dict = {(way, n): 0.0 for way in ('substeps', 'rollout')
-                for n in (1, 2)}
+  copies_range = np.arange(num_envs)
+  splits = {'one thread': None,
+            'halves': [c.tolist() for c in np.array_split(copies_range, 2)
+                       if len(c)],
+            'interleaved': [copies_range[k::2].tolist() for k in range(2)
+                            if num_envs > k],
+            'per copy': [[i] for i in range(num_envs)]}
+  best = {key: 0.0 for key in _TIMED}
   identical = True
   with concurrent.futures.ThreadPoolExecutor(2) as pool:
     for _ in range(rounds):
       finished = {}
-      for (way, nthread) in best:
+      for way, split in _TIMED:
         copies = _Copies(envs, ctrl, way)
+        chunks = splits[split]
         start = time.perf_counter()
         for t in range(steps):
-          if nthread == 1:
-            copies.step(t, chunks[1][0])
+          if chunks is None:
+            copies.step(t, range(num_envs))
           else:
-            for future in [pool.submit(copies.step, t, c)
-                           for c in chunks[2]]:
+            for future in [pool.submit(copies.step, t, c) for c in chunks]:
               future.result()
         rate = steps * num_envs / (time.perf_counter() - start)
-        best[(way, nthread)] = max(best[(way, nthread)], rate)
+        best[(way, split)] = max(best[(way, split)], rate)
         copies.close()
-        finished[(way, nthread)] = copies
-      identical &= all(_alike(finished[('substeps', n)],
-                              finished[('rollout', n)]) for n in (1, 2))
+        finished[(way, split)] = copies
+      reference = finished[('substeps', 'one thread')]
+      identical &= all(_alike(reference, other)
+                       for other in finished.values())
   for env in envs:
     env.close()
   return SubstepBenchResult(num_envs, steps, best, identical,
