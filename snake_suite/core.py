@@ -214,8 +214,8 @@ def unsupported(env) -> str | None:
 
 def _views(data) -> tuple:
   """The arrays of `data` that a step reads, taken once: each attribute
-  read of an MjData builds a new numpy view (a tenth of a copy's Python per
-  step); the views stay valid as long as `data` lives."""
+  read of an MjData builds a new numpy view; these stay valid as long as
+  `data` lives (a recompiled copy gets new ones, `_rebind`)."""
   return (data.sensordata, data.site_xpos, data.xpos, data.xmat, data.qpos,
           data.qvel, data.qfrc_actuator, data.warning.number)
 
