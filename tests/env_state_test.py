@@ -165,3 +165,10 @@ def test_a_checkpoint_of_private_attributes_still_restores():
     np.testing.assert_array_equal(a.observation['snake/joints_vel'],
                                   b.observation['snake/joints_vel'])
     assert a.reward == b.reward and a.step_type == b.step_type
+
+
+def test_an_environment_state_with_other_keys_is_refused_by_name():
+  env = suite.load('snake', 'track_velocity', {'random': 0})
+  env.reset()
+  with pytest.raises(ValueError, match=r"episode_over only, got \['over'\]"):
+    env.restore_episode_state({'over': True})

@@ -1094,7 +1094,14 @@ class SnakeEnvironment(composer.Environment):
   def restore_episode_state(self, state: Mapping[str, Any]) -> None:
     """Puts back `episode_state`, after the physics and the task have been
     put back (a checkpoint's restore); the core's state is read afresh from
-    them, so `state` and the next step start where they stand."""
+    them, so `state` and the next step start where they stand.
+
+    Raises:
+      ValueError: `state` is not `episode_state`'s (its keys named).
+    """
+    if set(state) != {'episode_over'}:
+      raise ValueError(f'an environment episode state holds episode_over '
+                       f'only, got {sorted(state)}.')
     self._episode_over = bool(state['episode_over'])
     if self._core_state is not None:
       self._core_state = self._core.observe()
