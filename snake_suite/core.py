@@ -537,10 +537,12 @@ class Core:
         metrics=copied(state.metrics), positions=copied(state.positions))
 
   def _read_positions(self, i: int, positions: dict) -> None:
-    layout, data = self._layout, self._datas[i]
-    positions['com'][i] = data.sensordata[layout.com]
-    positions['sites'][i] = data.site_xpos[layout.sites]
-    positions['root'][i] = data.xpos[layout.root, :2]
+    """Where copy i's next step starts (the step, a reset, a resync)."""
+    layout = self._layout
+    sensordata, site_xpos, xpos = self._views[i][:3]
+    positions['com'][i] = sensordata[layout.com]
+    positions['sites'][i] = site_xpos[layout.sites]
+    positions['root'][i] = xpos[layout.root, :2]
 
   def _observe_row(self, i: int, observation: dict, positions: dict,
                    target_point: np.ndarray) -> None:
@@ -625,10 +627,9 @@ class Core:
     head_velocity = observation['snake/head_velocity']
     xmat = np.empty((n, 9))
     time = np.empty(n)
-    com, sites, root = positions['com'], positions['sites'], positions['root']
+    com, sites = positions['com'], positions['sites']
     views = self._views
-    com_slice, velocimeter = layout.com, layout.velocimeter
-    site_ids, root_id = layout.sites, layout.root
+    velocimeter, root_id = layout.velocimeter, layout.root
     qpos_ids, dof_ids = layout.qpos, layout.dof
 
     def physics(chunk) -> None:
@@ -657,11 +658,9 @@ class Core:
     # overlap one copy's reads with another's physics, they were slower
     # (docs/benchmarks.md, 2026-12-15: more GIL hand-offs).
     for i, data in enumerate(datas):
-      (sensordata, site_xpos, xpos, xmat_i, qpos, qvel, qfrc_actuator,
-       _) = views[i]
-      com[i] = sensordata[com_slice]
-      sites[i] = site_xpos[site_ids]
-      root[i] = xpos[root_id, :2]
+      self._read_positions(i, positions)
+      sensordata, xmat_i, qpos, qvel, qfrc_actuator = (
+          views[i][0], *views[i][3:7])
       xmat[i] = xmat_i[root_id]
       joints_pos[i] = qpos[qpos_ids]
       joints_vel[i] = qvel[dof_ids]

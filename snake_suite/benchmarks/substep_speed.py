@@ -170,36 +170,38 @@ def bench_substeps(num_envs: int = 16, steps: int = 200,
   for env in envs:
     env.reset()
   ctrl = envs[0].task.snake.config.action_to_ctrl(actions)
-  copies_range = np.arange(num_envs)
-  splits = {'one thread': None,
-            'halves': [c.tolist() for c in np.array_split(copies_range, 2)
-                       if len(c)],
-            'interleaved': [copies_range[k::2].tolist() for k in range(2)
-                            if num_envs > k],
-            'per copy': [[i] for i in range(num_envs)]}
-  best = {key: 0.0 for key in _TIMED}
-  identical = True
-  with concurrent.futures.ThreadPoolExecutor(2) as pool:
-    for _ in range(rounds):
-      finished = {}
-      for way, split in _TIMED:
-        copies = _Copies(envs, ctrl, way)
-        chunks = splits[split]
-        start = time.perf_counter()
-        for t in range(steps):
-          if chunks is None:
-            copies.step(t, range(num_envs))
-          else:
-            for future in [pool.submit(copies.step, t, c) for c in chunks]:
-              future.result()
-        rate = steps * num_envs / (time.perf_counter() - start)
-        best[(way, split)] = max(best[(way, split)], rate)
-        copies.close()
-        finished[(way, split)] = copies
-      reference = finished[('substeps', 'one thread')]
-      identical &= all(_alike(reference, other)
-                       for other in finished.values())
-  for env in envs:
-    env.close()
+  try:
+    copies_range = np.arange(num_envs)
+    splits = {'one thread': None,
+              'halves': [c.tolist() for c in np.array_split(copies_range, 2)
+                         if len(c)],
+              'interleaved': [copies_range[k::2].tolist() for k in range(2)
+                              if num_envs > k],
+              'per copy': [[i] for i in range(num_envs)]}
+    best = {key: 0.0 for key in _TIMED}
+    identical = True
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+      for _ in range(rounds):
+        finished = {}
+        for way, split in _TIMED:
+          copies = _Copies(envs, ctrl, way)
+          chunks = splits[split]
+          start = time.perf_counter()
+          for t in range(steps):
+            if chunks is None:
+              copies.step(t, range(num_envs))
+            else:
+              for future in [pool.submit(copies.step, t, c) for c in chunks]:
+                future.result()
+          rate = steps * num_envs / (time.perf_counter() - start)
+          best[(way, split)] = max(best[(way, split)], rate)
+          copies.close()
+          finished[(way, split)] = copies
+        reference = finished[('substeps', 'one thread')]
+        identical &= all(_alike(reference, other)
+                         for other in finished.values())
+  finally:
+    for env in envs:
+      env.close()
   return SubstepBenchResult(num_envs, steps, best, identical,
                             tuple(load_before), tuple(os.getloadavg()))
